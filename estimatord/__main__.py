@@ -1,0 +1,6 @@
+"""python -m estimatord"""
+import sys
+
+from estimatord.cli import main
+
+sys.exit(main())

@@ -1,0 +1,1 @@
+"""The edges: CAN codec, buses, recorded logs, persisted state."""

@@ -1,0 +1,1 @@
+"""The plant simulator and named scenarios (truth + physical signals + CAN traffic)."""

@@ -1,0 +1,127 @@
+"""A fixed-rate asyncio ticker on monotonic deadlines.
+
+Deadline n is ``start + n * period`` exactly (computed from n, never by adding the period to the last
+wake-up), so the rate cannot drift however late individual wake-ups are. When a tick comes so late that one or
+more later deadlines have also passed, those ticks are skipped (not run back to back, which would feed the
+estimator a burst of identical snapshots) and counted as overruns; the tick that runs reports how many it
+replaced, so a caller that integrates over time can account for them.
+
+Lateness (wake-up time minus deadline) is kept in a fixed ring buffer, so the p50/p99/max figures cost one
+array store per tick and a sort only when a summary is asked for.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Tick:
+    index: int  # n of the deadline this tick serves
+    deadline: float  # monotonic seconds
+    woke: float  # monotonic seconds when the ticker returned
+    skipped: int  # deadlines skipped just before this one (overruns)
+
+
+@dataclass(frozen=True)
+class JitterStats:
+    count: int  # samples in the window
+    p50_s: float
+    p99_s: float
+    max_s: float
+
+
+class RingStats:
+    """Fixed-size ring of float samples with percentile summaries (window = last ``size`` samples)."""
+
+    def __init__(self, size: int = 4096) -> None:
+        self._buf = np.zeros(size, dtype=np.float64)
+        self._n = 0
+        self.total = 0
+        self.all_time_max = 0.0
+
+    def add(self, x: float) -> None:
+        self._buf[self._n % self._buf.size] = x
+        self._n += 1
+        self.total += 1
+        if x > self.all_time_max:
+            self.all_time_max = x
+
+    def stats(self) -> JitterStats:
+        k = min(self._n, self._buf.size)
+        if k == 0:
+            return JitterStats(0, math.nan, math.nan, math.nan)
+        window = self._buf[:k]
+        p50, p99 = np.percentile(window, [50.0, 99.0])
+        return JitterStats(k, float(p50), float(p99), float(window.max()))
+
+    def values(self) -> np.ndarray:
+        """The samples in the window (unordered)."""
+        return self._buf[: min(self._n, self._buf.size)].copy()
+
+
+class Ticker:
+    """``await ticker.next()`` returns at each deadline ``start + n * period``.
+
+    ``clock`` must be the clock the event loop sleeps on (``time.monotonic`` for asyncio's default loop).
+    """
+
+    def __init__(
+        self,
+        period_s: float,
+        *,
+        clock: Callable[[], float] = time.monotonic,
+        window: int = 4096,
+    ) -> None:
+        if not period_s > 0.0 or not math.isfinite(period_s):
+            raise ValueError(f"tick period must be positive and finite, got {period_s!r}")
+        self.period = float(period_s)
+        self._clock = clock
+        self._start: float | None = None
+        self._n = 0
+        self.ticks = 0
+        self.overruns = 0
+        self.lateness = RingStats(window)
+
+    def start(self, at: float | None = None) -> None:
+        """Fix deadline 0 (default: now). Called by the first ``next()`` if not called before."""
+        self._start = self._clock() if at is None else at
+        self._n = 0
+
+    @property
+    def next_deadline(self) -> float:
+        if self._start is None:
+            raise RuntimeError("ticker not started")
+        return self._start + self._n * self.period
+
+    async def next(self) -> Tick:
+        if self._start is None:
+            self.start()
+        deadline = self.next_deadline
+        now = self._clock()
+        if now < deadline:
+            await asyncio.sleep(deadline - now)
+            now = self._clock()
+            # asyncio may wake a hair early (timer granularity); never run a tick before its deadline.
+            while now < deadline:
+                await asyncio.sleep(0)
+                now = self._clock()
+        skipped = 0
+        behind = now - deadline
+        if behind >= self.period:
+            # Missed one or more whole later deadlines: serve the latest passed one, count the rest.
+            skipped = int(behind // self.period)
+            self._n += skipped
+            deadline = self.next_deadline
+            self.overruns += skipped
+        self.lateness.add(now - deadline)
+        tick = Tick(index=self._n, deadline=deadline, woke=now, skipped=skipped)
+        self._n += 1
+        self.ticks += 1
+        return tick

@@ -1,0 +1,114 @@
+"""The fixed-rate ticker: deadlines from n (no drift), overruns skipped and counted, lateness recorded."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+import numpy as np
+import pytest
+
+from estimatord.ticker import RingStats, Ticker
+
+
+class FakeClock:
+    """A clock that asyncio.sleep does not know about: the test drives it through the sleeps."""
+
+    def __init__(self) -> None:
+        self.t = 100.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def test_deadlines_do_not_drift_with_late_wakeups(monkeypatch: pytest.MonkeyPatch) -> None:
+    clock = FakeClock()
+
+    async def fake_sleep(d: float) -> None:
+        # Every wake-up is 3 ms late: a naive "sleep(period)" ticker would drift 3 ms per tick.
+        clock.t += max(d, 0.0) + (0.003 if d > 0 else 0.0)
+
+    monkeypatch.setattr(asyncio, "sleep", fake_sleep)
+
+    async def main() -> list[float]:
+        tk = Ticker(0.01, clock=clock)
+        tk.start()
+        out = []
+        for _ in range(1000):
+            tick = await tk.next()
+            out.append(tick.deadline)
+        assert tk.overruns == 0
+        st = tk.lateness.stats()
+        assert st.p50_s == pytest.approx(0.003, abs=1e-9)
+        return out
+
+    deadlines = asyncio.run(main())
+    assert deadlines[-1] == pytest.approx(100.0 + 999 * 0.01, abs=1e-9)
+    assert np.allclose(np.diff(deadlines), 0.01)
+
+
+def test_overrun_skips_and_counts(monkeypatch: pytest.MonkeyPatch) -> None:
+    clock = FakeClock()
+
+    async def fake_sleep(d: float) -> None:
+        clock.t += max(d, 0.0)
+
+    monkeypatch.setattr(asyncio, "sleep", fake_sleep)
+
+    async def main() -> None:
+        tk = Ticker(0.01, clock=clock)
+        tk.start()
+        t0 = await tk.next()
+        assert t0.index == 0 and t0.skipped == 0
+        clock.t += 0.0355  # the tick's work took 35.5 ms: deadlines 1, 2, 3 passed
+        t = await tk.next()
+        assert t.skipped == 2 and t.index == 3
+        assert t.woke - t.deadline == pytest.approx(0.0055)
+        t = await tk.next()
+        assert t.index == 4 and t.skipped == 0 and t.woke == pytest.approx(t.deadline)
+        assert tk.overruns == 2 and tk.ticks == 3
+
+    asyncio.run(main())
+
+
+def test_real_clock_rate_is_kept() -> None:
+    """On the real loop: over 0.5 s at 100 Hz the tick count matches elapsed time (no accumulated drift)."""
+
+    async def main() -> tuple[int, float, int]:
+        tk = Ticker(0.01)
+        tk.start()
+        t0 = time.monotonic()
+        n = 0
+        while time.monotonic() - t0 < 0.5:
+            await tk.next()
+            n += 1
+        return n + tk.overruns, time.monotonic() - t0, tk.overruns
+
+    served, elapsed, _ = asyncio.run(main())
+    # Ticks served (run or skipped) equal elapsed/period within two ticks, however noisy the machine.
+    assert abs(served - elapsed / 0.01) <= 2.0
+
+
+def test_never_early() -> None:
+    async def main() -> None:
+        tk = Ticker(0.005)
+        for _ in range(50):
+            t = await tk.next()
+            assert t.woke >= t.deadline
+
+    asyncio.run(main())
+
+
+def test_ring_stats_window() -> None:
+    r = RingStats(size=100)
+    assert r.stats().count == 0
+    for i in range(250):
+        r.add(float(i))
+    st = r.stats()
+    assert st.count == 100 and st.max_s == 249.0 and st.p50_s == pytest.approx(199.5)
+    assert r.total == 250 and r.all_time_max == 249.0
+
+
+def test_bad_period() -> None:
+    with pytest.raises(ValueError):
+        Ticker(0.0)

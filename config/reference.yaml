@@ -1,0 +1,1 @@
+../estimatord/data/reference.yaml

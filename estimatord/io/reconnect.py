@@ -1,0 +1,327 @@
+"""A CAN bus that survives its interface: receive through asyncio, send without blocking, reconnect.
+
+:class:`ManagedBus` owns one python-can bus at a time. It
+
+- receives on the event loop without threads where the bus has a file descriptor (socketcan): the same
+  ``loop.add_reader`` that ``can.Notifier(loop=...)`` uses, but draining the socket per wake-up and catching
+  the error that a vanished interface raises from ``recv`` (python-can's notifier lets that escape into the
+  event loop's exception handler, where reconnect logic never sees it). Buses without a descriptor
+  (python-can's ``virtual`` interface) go through ``can.Notifier`` with its reader thread, handing frames to the loop;
+- sends with ``timeout=0``: a full transmit queue (no other node acknowledging, bus-off) drops the frame and
+  counts it, it never blocks the control loop;
+- watches the link: on socketcan ``/sys/class/net/<channel>`` (gone, administratively down, carrier lost as on
+  bus-off, or re-created with a new ifindex, which leaves the old socket unbound), CAN error frames
+  (``CAN_ERR_BUSOFF``), and errors from ``recv``/``send``. Any of these makes the link DEGRADED: the bus is
+  closed, and reopened with exponential backoff until the interface is back, then the link is UP again and
+  ``on_up`` lets the owner restart what depends on it. Nothing here raises to the caller.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import enum
+import errno
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+#: errno values that mean "this socket's interface is gone or down": reconnect. Others (ENOBUFS: transmit
+#: queue full) are counted but do not tear the bus down.
+_LINK_ERRNOS = frozenset(
+    {errno.ENETDOWN, errno.ENODEV, errno.ENXIO, errno.EBADF, errno.ENOTCONN, errno.EPIPE}
+)
+
+# linux/can/error.h
+CAN_ERR_FLAG = 0x20000000
+CAN_ERR_BUSOFF = 0x00000040
+CAN_ERR_RESTARTED = 0x00000100
+IFF_UP = 0x1
+
+
+class LinkState(enum.Enum):
+    CONNECTING = "connecting"
+    UP = "up"
+    DEGRADED = "degraded"
+    CLOSED = "closed"
+
+
+@dataclass
+class BusCounters:
+    rx_frames: int = 0
+    rx_error_frames: int = 0
+    tx_frames: int = 0
+    tx_dropped: int = 0  # transmit queue full or link down: the frame was not sent
+    link_faults: int = 0
+    reconnects: int = 0
+    bus_off: int = 0
+    last_fault: str = ""
+    extra: dict[str, int] = field(default_factory=dict)
+
+
+def _errno_of(exc: BaseException) -> int | None:
+    code = getattr(exc, "error_code", None)
+    if isinstance(code, int):
+        return code
+    cause = exc.__cause__
+    if isinstance(cause, OSError):
+        return cause.errno
+    if isinstance(exc, OSError):
+        return exc.errno
+    return None
+
+
+class SysfsLink:
+    """Reads a network interface's presence, admin state, carrier and ifindex from /sys/class/net."""
+
+    def __init__(self, channel: str, root: Path = Path("/sys/class/net")) -> None:
+        self.dir = root / channel
+
+    def ifindex(self) -> int | None:
+        try:
+            return int((self.dir / "ifindex").read_text())
+        except (OSError, ValueError):
+            return None
+
+    def problem(self, expected_ifindex: int | None) -> str | None:
+        """None when the link is usable, else why not."""
+        try:
+            flags = int((self.dir / "flags").read_text(), 16)
+        except FileNotFoundError:
+            return "interface does not exist"
+        except (OSError, ValueError) as exc:
+            return f"interface state unreadable ({exc})"
+        if not flags & IFF_UP:
+            return "interface is down"
+        try:
+            oper = (self.dir / "operstate").read_text().strip()
+        except OSError:
+            oper = "unknown"
+        # vcan reports "unknown" when up; a real controller reports "down" without carrier (bus-off).
+        if oper in ("down", "lowerlayerdown", "notpresent"):
+            return f"interface has no carrier (operstate {oper}: bus-off or controller stopped)"
+        if expected_ifindex is not None:
+            idx = self.ifindex()
+            if idx is not None and idx != expected_ifindex:
+                return "interface was re-created (new ifindex)"
+        return None
+
+
+class ManagedBus:
+    """One CAN bus with receive, non-blocking send and reconnect. Run :meth:`run` as a task."""
+
+    def __init__(
+        self,
+        open_bus: Callable[[], can.BusABC],
+        *,
+        channel: str,
+        interface: str,
+        on_message: Callable[[can.Message], None],
+        log: Any,
+        on_state: Callable[[LinkState, str], None] | None = None,
+        on_up: Callable[[], None] | None = None,
+        poll_s: float = 0.2,
+        backoff_min_s: float = 0.1,
+        backoff_max_s: float = 2.0,
+        sysfs_root: Path = Path("/sys/class/net"),
+    ) -> None:
+        self._open_bus = open_bus
+        self.channel = channel
+        self.interface = interface
+        self._on_message = on_message
+        self._on_state = on_state
+        self._on_up = on_up
+        self._log = log
+        self.poll_s = poll_s
+        self.backoff_min_s = backoff_min_s
+        self.backoff_max_s = backoff_max_s
+        self._sysfs = SysfsLink(channel, sysfs_root) if interface == "socketcan" else None
+        self.bus: can.BusABC | None = None
+        self.state = LinkState.CONNECTING
+        self.counters = BusCounters()
+        self._fault: str | None = None
+        self._fault_event = asyncio.Event()
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._fd: int | None = None
+        self._notifier: can.Notifier | None = None
+        self._ifindex: int | None = None
+        self._stopped = False
+        self.up_event = asyncio.Event()
+        self.last_rx_monotonic: float = 0.0
+
+    # ----------------------------------------------------------------------------------------------------
+    def send(self, msg: can.Message) -> bool:
+        """Send now or drop (counted). Never blocks, never raises."""
+        bus = self.bus
+        if bus is None or self.state is not LinkState.UP:
+            self.counters.tx_dropped += 1
+            return False
+        try:
+            bus.send(msg, timeout=0)
+        except (can.CanError, OSError, ValueError) as exc:
+            self.counters.tx_dropped += 1
+            code = _errno_of(exc)
+            if code in _LINK_ERRNOS:
+                self._mark_fault(f"send failed: {exc}")
+            return False
+        self.counters.tx_frames += 1
+        return True
+
+    def fault(self, reason: str) -> None:
+        """Report a link fault found elsewhere (e.g. by the owner): reconnect."""
+        self._mark_fault(reason)
+
+    # ----------------------------------------------------------------------------------------------------
+    async def run(self) -> None:
+        """Open, watch, reopen with backoff, until cancelled."""
+        self._loop = asyncio.get_running_loop()
+        backoff = self.backoff_min_s
+        try:
+            while not self._stopped:
+                reason = self._try_open()
+                if reason is not None:
+                    self._set_state(LinkState.DEGRADED, reason)
+                    await asyncio.sleep(backoff)
+                    backoff = min(backoff * 2.0, self.backoff_max_s)
+                    continue
+                backoff = self.backoff_min_s
+                if self.counters.link_faults:
+                    self.counters.reconnects += 1
+                self._set_state(LinkState.UP, "bus open")
+                if self._on_up is not None:
+                    self._on_up()
+                reason = await self._watch()
+                self._close()
+                self.counters.link_faults += 1
+                self.counters.last_fault = reason
+                self._set_state(LinkState.DEGRADED, reason)
+        finally:
+            self._close()
+            self._set_state(LinkState.CLOSED, "stopped")
+
+    def close(self) -> None:
+        self._stopped = True
+        self._close()
+
+    # ----------------------------------------------------------------------------------------------------
+    def _set_state(self, state: LinkState, reason: str) -> None:
+        if state is self.state:
+            return
+        self.state = state
+        if state is LinkState.UP:
+            self.up_event.set()
+        else:
+            self.up_event.clear()
+        if self._on_state is not None:
+            self._on_state(state, reason)
+
+    def _try_open(self) -> str | None:
+        if self._sysfs is not None:
+            problem = self._sysfs.problem(None)
+            if problem is not None:
+                return problem
+            self._ifindex = self._sysfs.ifindex()
+        try:
+            bus = self._open_bus()
+        except Exception as exc:  # any interface's open error: retry later
+            return f"cannot open {self.interface} bus on {self.channel!r}: {exc}"
+        self.bus = bus
+        self._fault = None
+        self._fault_event.clear()
+        loop = self._loop
+        assert loop is not None
+        fd = -1
+        with contextlib.suppress(NotImplementedError, AttributeError, OSError):
+            fd = bus.fileno()
+        if fd >= 0:
+            loop.add_reader(fd, self._drain)
+            self._fd = fd
+        else:
+            self._notifier = can.Notifier(bus, [_Listener(self)], timeout=0.1, loop=loop)
+        return None
+
+    def _close(self) -> None:
+        loop = self._loop
+        if self._fd is not None and loop is not None:
+            with contextlib.suppress(Exception):
+                loop.remove_reader(self._fd)
+        self._fd = None
+        if self._notifier is not None:
+            with contextlib.suppress(Exception):
+                self._notifier.stop(timeout=0.5)
+            self._notifier = None
+        if self.bus is not None:
+            with contextlib.suppress(Exception):
+                self.bus.shutdown()
+            self.bus = None
+
+    async def _watch(self) -> str:
+        while True:
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._fault_event.wait(), self.poll_s)
+            if self._fault is not None:
+                return self._fault
+            if self._sysfs is not None:
+                problem = self._sysfs.problem(self._ifindex)
+                if problem is not None:
+                    return problem
+
+    def _mark_fault(self, reason: str) -> None:
+        if self._fault is None:
+            self._fault = reason
+            self._fault_event.set()
+
+    # Called on the loop when the socket is readable: drain what is queued (bounded, so a flood cannot
+    # starve the tick), decode each frame.
+    def _drain(self) -> None:
+        bus = self.bus
+        if bus is None:
+            return
+        try:
+            for _ in range(256):
+                msg = bus.recv(0)
+                if msg is None:
+                    return
+                self._deliver(msg)
+        except (can.CanError, OSError, ValueError) as exc:
+            self._on_rx_error(exc)
+
+    def _deliver(self, msg: can.Message) -> None:
+        if msg.is_error_frame:
+            self.counters.rx_error_frames += 1
+            if msg.arbitration_id & CAN_ERR_BUSOFF:
+                self.counters.bus_off += 1
+                self._mark_fault("controller reported bus-off")
+            return
+        self.counters.rx_frames += 1
+        self.last_rx_monotonic = time.monotonic()
+        try:
+            self._on_message(msg)
+        except Exception as exc:  # the decoder must not raise; if it does, the loop still must not stop
+            self.counters.extra["decode_exceptions"] = self.counters.extra.get("decode_exceptions", 0) + 1
+            if self.counters.extra["decode_exceptions"] == 1:
+                self._log.error("decode_exception", error=repr(exc), note="logged once")
+
+    def _on_rx_error(self, exc: BaseException) -> None:
+        code = _errno_of(exc)
+        if code in _LINK_ERRNOS or code is None:
+            self._mark_fault(f"receive failed: {exc}")
+        else:
+            self.counters.extra["rx_errors"] = self.counters.extra.get("rx_errors", 0) + 1
+
+
+class _Listener(can.Listener):
+    """For buses without a file descriptor: frames arrive on the loop through can.Notifier."""
+
+    def __init__(self, owner: ManagedBus) -> None:
+        self._owner = owner
+
+    def on_message_received(self, msg: can.Message) -> None:
+        self._owner._deliver(msg)
+
+    def on_error(self, exc: Exception) -> None:
+        self._owner._on_rx_error(exc)

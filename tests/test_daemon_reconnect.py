@@ -1,0 +1,173 @@
+"""ManagedBus: receive on the loop, non-blocking send, degraded on link loss, resume without restart.
+
+The link is faked with a sysfs-like folder (flags/operstate/ifindex files) so the state machine is tested
+natively; the real interface deletion is in test_daemon_vcan.py.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import uuid
+from pathlib import Path
+
+import can
+import pytest
+
+from estimatord.io.reconnect import CAN_ERR_BUSOFF, CAN_ERR_FLAG, LinkState, ManagedBus, SysfsLink
+from estimatord.logging_setup import get_logger
+
+
+def _link(root: Path, name: str, up: bool = True, oper: str = "unknown", ifindex: int = 5) -> None:
+    d = root / name
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "flags").write_text("0x41\n" if up else "0x40\n")
+    (d / "operstate").write_text(oper + "\n")
+    (d / "ifindex").write_text(f"{ifindex}\n")
+
+
+def test_sysfs_link_problems(tmp_path: Path) -> None:
+    s = SysfsLink("vcan9", tmp_path)
+    assert s.problem(None) == "interface does not exist"
+    _link(tmp_path, "vcan9")
+    assert s.problem(None) is None and s.ifindex() == 5
+    assert s.problem(6) is not None and "re-created" in (s.problem(6) or "")
+    _link(tmp_path, "vcan9", up=False)
+    assert "down" in (s.problem(5) or "")
+    _link(tmp_path, "vcan9", oper="down")
+    assert "carrier" in (s.problem(5) or "")
+
+
+class _SysfsVirtual(ManagedBus):
+    """A virtual bus whose link state is read from a fake sysfs folder (as socketcan's would be)."""
+
+    def __init__(self, root: Path, channel: str, **kw: object) -> None:
+        super().__init__(
+            lambda: can.Bus(interface="virtual", channel=channel),
+            channel=channel,
+            interface="virtual",
+            sysfs_root=root,
+            **kw,  # type: ignore[arg-type]
+        )
+        self._sysfs = SysfsLink(channel, root)
+
+
+def test_receive_send_degrade_resume(tmp_path: Path) -> None:
+    channel = f"t-{uuid.uuid4().hex[:8]}"
+    _link(tmp_path, channel)
+    got: list[int] = []
+    states: list[tuple[LinkState, str]] = []
+    ups: list[int] = []
+
+    async def main() -> None:
+        mb = _SysfsVirtual(
+            tmp_path,
+            channel,
+            on_message=lambda m: got.append(m.arbitration_id),
+            log=get_logger(),
+            on_state=lambda s, r: states.append((s, r)),
+            on_up=lambda: ups.append(1),
+            poll_s=0.02,
+            backoff_min_s=0.01,
+            backoff_max_s=0.05,
+        )
+        task = asyncio.create_task(mb.run())
+        await asyncio.wait_for(mb.up_event.wait(), 5)
+        peer = can.Bus(interface="virtual", channel=channel)
+        try:
+            peer.send(can.Message(arbitration_id=0x123, data=b"\x01"))
+            for _ in range(200):
+                if got:
+                    break
+                await asyncio.sleep(0.01)
+            assert got == [0x123]
+            assert mb.send(can.Message(arbitration_id=0x3A0, data=b"\x00" * 8))
+            assert peer.recv(1.0) is not None
+            # The interface disappears: degraded, sends are dropped (counted), no exception.
+            (tmp_path / channel / "flags").unlink()
+            for _ in range(200):
+                if mb.state is LinkState.DEGRADED:
+                    break
+                await asyncio.sleep(0.01)
+            assert mb.state is LinkState.DEGRADED
+            assert not mb.send(can.Message(arbitration_id=0x3A0))
+            assert mb.counters.tx_dropped == 1
+            await asyncio.sleep(0.2)  # retrying with backoff meanwhile
+            assert mb.state is LinkState.DEGRADED
+            # Back, with a new ifindex (re-created): resumes by itself.
+            _link(tmp_path, channel, ifindex=9)
+            await asyncio.wait_for(mb.up_event.wait(), 5)
+            assert mb.counters.reconnects == 1 and len(ups) == 2
+            peer.send(can.Message(arbitration_id=0x124, data=b"\x02"))
+            for _ in range(200):
+                if len(got) == 2:
+                    break
+                await asyncio.sleep(0.01)
+            assert got == [0x123, 0x124]
+        finally:
+            peer.shutdown()
+            mb.close()
+            task.cancel()
+            with pytest.raises(asyncio.CancelledError):
+                await task
+
+    asyncio.run(main())
+    kinds = [s for s, _ in states]
+    assert kinds[:3] == [LinkState.UP, LinkState.DEGRADED, LinkState.UP]
+    assert "does not exist" in states[1][1]
+
+
+def test_bus_off_error_frame_degrades(tmp_path: Path) -> None:
+    channel = f"t-{uuid.uuid4().hex[:8]}"
+    _link(tmp_path, channel)
+
+    async def main() -> ManagedBus:
+        mb = _SysfsVirtual(tmp_path, channel, on_message=lambda m: None, log=get_logger(), poll_s=0.02,
+                           backoff_min_s=0.01)
+        task = asyncio.create_task(mb.run())
+        await asyncio.wait_for(mb.up_event.wait(), 5)
+        mb._deliver(can.Message(arbitration_id=CAN_ERR_FLAG | CAN_ERR_BUSOFF, is_error_frame=True))
+        for _ in range(100):
+            if mb.counters.reconnects:
+                break
+            await asyncio.sleep(0.01)
+        mb.close()
+        task.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await task
+        return mb
+
+    mb = asyncio.run(main())
+    assert mb.counters.bus_off == 1 and mb.counters.rx_error_frames == 1
+    assert mb.counters.reconnects == 1 and "bus-off" in mb.counters.last_fault
+
+
+def test_decoder_exception_does_not_stop_receiving(tmp_path: Path) -> None:
+    channel = f"t-{uuid.uuid4().hex[:8]}"
+    _link(tmp_path, channel)
+    seen: list[int] = []
+
+    def bad(m: can.Message) -> None:
+        seen.append(m.arbitration_id)
+        raise RuntimeError("decoder bug")
+
+    async def main() -> ManagedBus:
+        mb = _SysfsVirtual(tmp_path, channel, on_message=bad, log=get_logger())
+        task = asyncio.create_task(mb.run())
+        await asyncio.wait_for(mb.up_event.wait(), 5)
+        peer = can.Bus(interface="virtual", channel=channel)
+        for i in range(3):
+            peer.send(can.Message(arbitration_id=i))
+        for _ in range(200):
+            if len(seen) == 3:
+                break
+            await asyncio.sleep(0.01)
+        peer.shutdown()
+        mb.close()
+        task.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await task
+        return mb
+
+    mb = asyncio.run(main())
+    assert seen == [0, 1, 2] and mb.counters.extra["decode_exceptions"] == 3
+    assert mb.state is LinkState.CLOSED

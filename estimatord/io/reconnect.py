@@ -6,7 +6,8 @@
   ``loop.add_reader`` that ``can.Notifier(loop=...)`` uses, but draining the socket per wake-up and catching
   the error that a vanished interface raises from ``recv`` (python-can's notifier lets that escape into the
   event loop's exception handler, where reconnect logic never sees it). Buses without a descriptor
-  (python-can's ``virtual`` interface) go through ``can.Notifier`` with its reader thread, handing frames to the loop;
+  (python-can's ``virtual`` interface) go through ``can.Notifier`` with its reader thread, handing frames to
+  the loop;
 - sends with ``timeout=0``: a full transmit queue (no other node acknowledging, bus-off) drops the frame and
   counts it, it never blocks the control loop;
 - watches the link: on socketcan ``/sys/class/net/<channel>`` (gone, administratively down, carrier lost as on

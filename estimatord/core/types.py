@@ -80,6 +80,15 @@ class EstimateStatus(IntEnum):
     FAULT = 5  # internal fault (numerics reset, non-finite result replaced)
 
 
+class DaemonState(IntEnum):
+    """Health of the daemon as a whole (status frame ``DaemonState``; also its DBC value table)."""
+
+    STARTING = 0  # configured, warming up (jitted code compiling/loading), not yet estimating
+    RUNNING = 1  # bus up, fixed-rate loop running
+    DEGRADED = 2  # bus down/bus-off/re-created interface, or the loop overran: retrying, estimates held
+    STOPPING = 3  # signal received, persisting state
+
+
 class Reason(IntFlag):
     """Why the supervisor pauses mass adaptation (section III-C, Fig. 4). A bitmask; 0 means adapting."""
 

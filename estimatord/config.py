@@ -165,6 +165,7 @@ class ChecksumConfig:
     signal: str
     scheme: str  # one of CHECKSUM_SCHEMES
     data_ids: tuple[int, ...] = ()  # profile 2: 16 (one per counter value); profile 5: 1
+    covers: tuple[str, ...] = ()  # byte checksums only: computed over these signals instead of the bytes
 
 
 @dataclass(frozen=True)
@@ -810,12 +811,15 @@ class _Loader:
                     self.warn(key, "message is configured but no input or output uses it")
         if not db_ok:
             return out
+        outputs = set(OUTPUT_MESSAGES.values())
         for name in used:
             key = f"messages.{name}"
             msg = self.db.get_message_by_name(name)
             spec = raw.get(name) or {}
             if not isinstance(spec, Mapping):
                 continue
+            if name in outputs:
+                spec = {**_default_output_protection(msg), **spec}
             cycle: Any = spec.get("cycle_time_ms", msg.cycle_time or None)
             if cycle is None:
                 self.err(
@@ -899,7 +903,7 @@ class _Loader:
         if not isinstance(raw, Mapping):
             self.err(key, "must be a mapping with signal, scheme and data_id(s)")
             return _MISSING
-        self.check_keys(raw, ["signal", "scheme", "data_id", "data_ids"], key)
+        self.check_keys(raw, ["signal", "scheme", "data_id", "data_ids", "covers"], key)
         sig = self.find_signal(msg, raw.get("signal"), f"{key}.signal")
         scheme = raw.get("scheme")
         if scheme not in CHECKSUM_SCHEMES:
@@ -957,13 +961,42 @@ class _Loader:
             if ids:
                 self.err(key, f"scheme {scheme} takes no data ID")
                 return _MISSING
+            cov = raw.get("covers")
+            if cov is not None:
+                names = self.coerce(cov, tuple[str, ...], f"{key}.covers")
+                if names is _MISSING:
+                    return _MISSING
+                found = [self.find_signal(msg, n, f"{key}.covers[{i}]") for i, n in enumerate(names)]
+                if any(f is None for f in found):
+                    return _MISSING
+                if sig.name in names:
+                    self.err(f"{key}.covers", "must not include the checksum signal itself")
+                    return _MISSING
+                return ChecksumConfig(signal=sig.name, scheme=scheme, covers=names)
             if sig.length != 8 or sig.start % 8 != (0 if sig.byte_order == "little_endian" else 7):
                 self.err(f"{key}.signal", f"{scheme} needs a checksum signal filling one whole byte")
                 return _MISSING
+        if "covers" in raw and scheme.startswith("e2e"):
+            self.err(
+                f"{key}.covers", "E2E profiles cover the whole payload; covers is for the byte checksums"
+            )
+            return _MISSING
         if msg.length < (2 if scheme == "e2e-profile2" else 4 if scheme == "e2e-profile5" else 2):
             self.err(key, f"message {msg.name} is too short ({msg.length} bytes) for {scheme}")
             return _MISSING
         return ChecksumConfig(signal=sig.name, scheme=scheme, data_ids=ids)
+
+
+def _default_output_protection(msg: cantools.database.can.Message) -> dict[str, Any]:
+    """estimatord's own frames: E2E profile 5, data ID = frame ID, unless configured otherwise."""
+    names = {s.name for s in msg.signals}
+    counter, crc = f"{msg.name}_Counter", f"{msg.name}_CRC"
+    if counter not in names or crc not in names:
+        return {}
+    return {
+        "counter": {"signal": counter},
+        "checksum": {"signal": crc, "scheme": "e2e-profile5", "data_id": msg.frame_id},
+    }
 
 
 def _fingerprint(

@@ -79,7 +79,7 @@ def _checksum_for(spec: MessageSpec, msg: cantools.database.can.Message) -> Chec
         return None
     sig = msg.get_signal_by_name(spec.checksum.signal)
     byte_index = sig.start // 8
-    return Checksum(spec.checksum.scheme, spec.checksum.data_ids, byte_index)
+    return Checksum(spec.checksum.scheme, spec.checksum.data_ids, byte_index, spec.checksum.covers)
 
 
 def _new_counters() -> dict[str, int]:
@@ -98,6 +98,7 @@ class _RxState:
     spec: MessageSpec
     db_msg: cantools.database.can.Message
     checksum: Checksum | None
+    checksum_signal: str | None
     counter_signal: str | None
     counter_mod: int
     max_lost: int
@@ -123,6 +124,7 @@ class _FrameSupervisor:
                 spec=spec,
                 db_msg=db_msg,
                 checksum=_checksum_for(spec, db_msg),
+                checksum_signal=spec.checksum.signal if spec.checksum else None,
                 counter_signal=counter_signal,
                 counter_mod=(spec.counter.max + 1) if spec.counter else 0,
                 max_lost=spec.counter.max_lost if spec.counter else 0,
@@ -152,7 +154,8 @@ class _FrameSupervisor:
         if len(data) != st.spec.dlc:
             self._count(st, "wrong_dlc")
             return None
-        if st.checksum is not None and not st.checksum.check(data):
+        cs = st.checksum
+        if cs is not None and not cs.covers and not cs.check(data):
             self._count(st, "bad_checksum")
             return None
         try:
@@ -161,6 +164,9 @@ class _FrameSupervisor:
             )
         except Exception:  # cantools raises several kinds on odd payloads; a frame must never crash us
             self._count(st, "decode_error")
+            return None
+        if cs is not None and cs.covers and raw[st.checksum_signal] != cs.compute_signals(raw):
+            self._count(st, "bad_checksum")
             return None
         if st.counter_signal is not None and not self._check_counter(st, int(raw[st.counter_signal]), now):
             return None
@@ -418,12 +424,14 @@ class _TxMessage:
             self.counter = (self.counter + 1) % self.counter_mod
         if self.checksum_signal is not None:
             values[self.checksum_signal] = 0  # computed over the encoded bytes below
+        if self.checksum is not None and self.checksum.covers and self.checksum_signal is not None:
+            values[self.checksum_signal] = self.checksum.compute_signals(values)
         data = bytearray(self.db_msg.encode(values, scaling=False, padding=False, strict=False))
-        if self.checksum is not None:
+        if self.checksum is not None and not self.checksum.covers:
             self.checksum.apply(data)
-            if corrupt_crc:
-                bad = 0 if self.checksum.scheme.startswith("e2e") else self.checksum.byte_index
-                data[bad] ^= 0x5A
+        if self.checksum is not None and corrupt_crc:
+            bad = 0 if self.checksum.scheme.startswith("e2e") else self.checksum.byte_index
+            data[bad] ^= 0x5A
         return can.Message(
             arbitration_id=self.spec.frame_id,
             is_extended_id=self.spec.is_extended,

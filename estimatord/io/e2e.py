@@ -10,11 +10,15 @@ results equal cantools' ``cantools.autosar.end_to_end`` helpers (tested), which 
   then the 16-bit data ID, low byte first; the CRC is bytes 0-1 (little endian), the 8-bit counter byte 2.
 * ``xor8``: XOR of all other bytes. ``sum8-complement``: 0xFF minus the low byte of the sum of all other
   bytes. Both protect against corruption only (no data ID), as on older body frames.
+* Either byte checksum can instead cover a list of *signals* (``covers``): then it is computed over the raw
+  values of those signals, a signal wider than 8 bits contributing each of its bytes. With
+  ``sum8-complement`` this is Ford's scheme on its brake-system speed frame (as implemented in
+  opendbc/panda's Ford safety code: 0xFF - (speed bytes + quality + counter)).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Final
 
 
@@ -82,7 +86,9 @@ def profile5_crc(payload: bytes | bytearray, data_id: int) -> int:
 class Checksum:
     """One message's checksum: ``check`` a received payload, ``apply`` to a payload being sent."""
 
-    def __init__(self, scheme: str, data_ids: Sequence[int] = (), byte_index: int = 0) -> None:
+    def __init__(
+        self, scheme: str, data_ids: Sequence[int] = (), byte_index: int = 0, covers: Sequence[str] = ()
+    ) -> None:
         if scheme not in ("e2e-profile2", "e2e-profile5", "xor8", "sum8-complement"):
             raise ValueError(f"unknown checksum scheme {scheme!r}")
         if scheme == "e2e-profile2" and len(data_ids) not in (1, 16):
@@ -92,6 +98,28 @@ class Checksum:
         self.scheme = scheme
         self.data_ids = tuple(data_ids)
         self.byte_index = byte_index  # for the byte checksums
+        self.covers = tuple(covers)  # signal names: computed from decoded raw values (compute_signals)
+        if self.covers and scheme.startswith("e2e"):
+            raise ValueError("E2E profiles cover the whole payload, not a list of signals")
+
+    def compute_signals(self, raw: Mapping[str, int]) -> int:
+        """Byte checksum over the raw values of ``covers`` (wider signals contribute each byte)."""
+        parts: list[int] = []
+        for name in self.covers:
+            v = int(raw[name])
+            if v < 0:
+                v &= (1 << 64) - 1
+            while True:
+                parts.append(v & 0xFF)
+                v >>= 8
+                if v == 0:
+                    break
+        if self.scheme == "xor8":
+            x = 0
+            for b in parts:
+                x ^= b
+            return x
+        return 0xFF - (sum(parts) & 0xFF)
 
     def compute(self, payload: bytes | bytearray) -> int:
         if self.scheme == "e2e-profile2":

@@ -144,7 +144,10 @@ class Daemon:
         scale = float(self.options.time_scale)
         if not scale > 0.0 or not math.isfinite(scale):
             raise ValueError(f"time_scale must be positive, got {scale!r}")
-        self.ticker = Ticker(self.dt / scale)
+        period = self.dt / scale
+        # Time-scaled runs catch up on up to 50 ms of late deadlines (their period is near the event loop's
+        # ~1 ms timer granularity), so that estimator time stays locked to wall time × scale.
+        self.ticker = Ticker(period, catch_up=0 if scale == 1.0 else math.ceil(0.05 / period))
         self.cpu = RingStats(4096)  # CPU seconds per tick (thread time)
         self.health = Health()
         self.frame_faults = LogOnce(self.log, "input_frame_fault")

@@ -78,10 +78,15 @@ class Ticker:
         *,
         clock: Callable[[], float] = time.monotonic,
         window: int = 4096,
+        catch_up: int = 0,
     ) -> None:
         if not period_s > 0.0 or not math.isfinite(period_s):
             raise ValueError(f"tick period must be positive and finite, got {period_s!r}")
         self.period = float(period_s)
+        #: Up to this many passed deadlines are still served (back to back) instead of skipped. 0 for the
+        #: production loop; a time-scaled run (period shorter than the event loop's ~1 ms timer granularity)
+        #: catches up so that estimator time stays locked to wall time × scale.
+        self.catch_up = int(catch_up)
         self._clock = clock
         self._start: float | None = None
         self._n = 0
@@ -115,11 +120,14 @@ class Ticker:
         skipped = 0
         behind = now - deadline
         if behind >= self.period:
-            # Missed one or more whole later deadlines: serve the latest passed one, count the rest.
-            skipped = int(behind // self.period)
-            self._n += skipped
-            deadline = self.next_deadline
-            self.overruns += skipped
+            # Missed one or more whole later deadlines: serve the latest passed one (or, with catch-up, this
+            # one, the others following back to back), count the ones dropped.
+            passed = int(behind // self.period)
+            skipped = max(0, passed - self.catch_up)
+            if skipped:
+                self._n += skipped
+                deadline = self.next_deadline
+                self.overruns += skipped
         self.lateness.add(now - deadline)
         tick = Tick(index=self._n, deadline=deadline, woke=now, skipped=skipped)
         self._n += 1

@@ -112,3 +112,25 @@ def test_ring_stats_window() -> None:
 def test_bad_period() -> None:
     with pytest.raises(ValueError):
         Ticker(0.0)
+
+
+def test_catch_up_serves_passed_deadlines(monkeypatch: pytest.MonkeyPatch) -> None:
+    clock = FakeClock()
+
+    async def fake_sleep(d: float) -> None:
+        clock.t += max(d, 0.0)
+
+    monkeypatch.setattr(asyncio, "sleep", fake_sleep)
+
+    async def main() -> None:
+        tk = Ticker(0.001, clock=clock, catch_up=3)
+        tk.start()
+        await tk.next()
+        clock.t += 0.0025  # deadlines 1 and 2 passed: both are served, nothing skipped
+        idx = [(await tk.next()).index for _ in range(3)]
+        assert idx == [1, 2, 3] and tk.overruns == 0
+        clock.t += 0.0105  # deadline 4 is 9.5 periods behind: 9 later ones passed; 3 caught up, 6 skipped
+        t = await tk.next()
+        assert t.skipped == 6 and tk.overruns == 6 and t.index == 4 + 6
+
+    asyncio.run(main())

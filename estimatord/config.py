@@ -767,7 +767,7 @@ class _Loader:
                 else None
             )
             if msg is None:
-                if db_ok and "message" not in spec:
+                if db_ok and spec.get("message", OUTPUT_MESSAGES[role]) == OUTPUT_MESSAGES[role]:
                     self.errors[-1] += " (add builtin:estimatord_outputs.dbc to dbc, or disable the output)"
                 continue
             sig_over = spec.get("signals") or {}

@@ -156,6 +156,8 @@ class Daemon:
         self.sim_time_s = 0.0
         self.stop_reason: str | None = None
         self._stop = asyncio.Event()
+        #: Set when READY has been sent (warm-up done, loop about to tick): the demo starts its drive then.
+        self.ready_event = asyncio.Event()
         self._ticks_at_ping = -1
         self._last_tick_mono = 0.0
         self._stall_file = Path(os.environ[STALL_ENV]) if os.environ.get(STALL_ENV) else None
@@ -348,6 +350,7 @@ class Daemon:
         ]
         self.health.state = DaemonState.RUNNING if self.bus.state is LinkState.UP else DaemonState.DEGRADED
         self.notifier.ready(self._status_text())
+        self.ready_event.set()
         self.log.info("ready", watchdog_s=self.notifier.watchdog_interval_s)
         stop = asyncio.create_task(self._stop.wait(), name="stop")
         done, _ = await asyncio.wait({stop, control, bus_task}, return_when=asyncio.FIRST_COMPLETED)

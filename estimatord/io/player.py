@@ -1,0 +1,73 @@
+"""Play a table of physical input signals onto a CAN bus as the vehicle's ECUs would, in (scaled) real time.
+
+The frames come from :class:`~estimatord.io.codec.InputPacker` (each message at its cycle time, counters and
+checksums filled), so the daemon on the other end sees what it would see in the car. Used by ``estimatord
+demo`` and the daemon's tests on vcan. ``corrupt`` lets a test damage chosen frames (bad checksums).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+import numpy as np
+
+from estimatord.config import Config
+from estimatord.io.codec import InputPacker
+
+
+@dataclass
+class PlayerProgress:
+    index: int = 0  # next row of the table to play
+    frames: int = 0
+    dropped: int = 0  # the bus refused a frame (transmit queue full, interface down)
+    done: bool = False
+
+    def sim_time(self, dt: float) -> float:
+        return self.index * dt
+
+
+async def play_signals(
+    config: Config,
+    send: Callable[[can.Message], bool],
+    signals: np.ndarray,
+    dt: float,
+    *,
+    speed: float = 1.0,
+    progress: PlayerProgress | None = None,
+    corrupt: Callable[[int, can.Message], bool] | None = None,
+    wake_s: float = 0.002,
+) -> PlayerProgress:
+    """Send the frames for ``signals[k]`` (row k at t = k·dt) at wall time t/speed after the start.
+
+    ``send`` returns False when a frame could not go out (counted, not retried: a real ECU does not either).
+    ``corrupt(k, msg)`` -> True flips a bit in that frame's last byte after packing, so a message with a
+    checksum fails its check at the receiver (its counter is untouched, as with a real transmission error).
+    """
+    packer = InputPacker(config)
+    prog = progress if progress is not None else PlayerProgress()
+    n = signals.shape[0]
+    t0 = time.monotonic()
+    k = 0
+    while k < n:
+        sim_now = (time.monotonic() - t0) * speed
+        k_end = min(n, int(sim_now / dt) + 1)
+        while k < k_end:
+            t = k * dt
+            for msg in packer.frames_due(t, signals[k]):
+                if corrupt is not None and corrupt(k, msg):
+                    data = bytearray(msg.data)
+                    data[-1] ^= 0x01
+                    msg.data = data
+                if send(msg):
+                    prog.frames += 1
+                else:
+                    prog.dropped += 1
+            k += 1
+        prog.index = k
+        await asyncio.sleep(wake_s)
+    prog.done = True
+    return prog

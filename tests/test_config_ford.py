@@ -200,7 +200,8 @@ def test_packer_round_trip_on_ford(cfg: Config) -> None:
     # Resolution of the Ford signals: 2 rpm, 1 Nm, 4 Nm wheel torque, 0.01 kph, 0.01 m/s², 0.0002 rad/s,
     # 0.01 rad/s wheel speed.
     tol = {"engine_speed_rpm": 1.0, "turbine_speed_rpm": 1.0, "engine_torque_nm": 0.5,
-           "drive_force_n": 2 / 0.34, "v_mps": 0.005 / 3.6, "ax_mps2": 0.005, "ay_mps2": 0.005, "yaw_rate_rps": 0.0001,
+           "drive_force_n": 2 / 0.34, "v_mps": 0.005 / 3.6, "ax_mps2": 0.005, "ay_mps2": 0.005,
+           "yaw_rate_rps": 0.0001,
            "wheel_speed_fl_mps": 0.005 * 0.34, "wheel_speed_fr_mps": 0.005 * 0.34,
            "wheel_speed_rl_mps": 0.005 * 0.34, "wheel_speed_rr_mps": 0.005 * 0.34}  # fmt: skip
     for k, v in vals.items():

@@ -1,0 +1,352 @@
+"""Recorded CAN traffic in and out: python-can's readers and writers, chosen by file suffix, made strict.
+
+Supported (python-can's formats): candump ``.log``, Vector ``.asc`` and ``.blf``, PEAK ``.trc``, python-can's
+``.csv``, and ASAM MDF 4 ``.mf4`` (CANape, INCA) through asammdf, an optional dependency (``pip install
+estimatord[mf4]``). Text formats may also be gzip-compressed (``.log.gz``, ``.asc.gz``, ...).
+
+python-can's readers are tolerant in ways a calibration tool must not be: the TRC reader skips a line it
+cannot parse with a log message, the BLF reader ends quietly at a truncated container, and the text readers
+raise a bare ``ValueError`` that names neither file nor line. :func:`read_log` wraps them so that a truncated
+or garbled file raises :class:`LogFormatError` naming the file and the position (line number for text formats,
+byte offset and frame index for binary ones) *after* every frame before that position has been yielded, so a
+caller keeps what it has read.
+
+A text file whose last line has no line end is truncated (every writer ends its lines); that line is reported,
+not parsed, because a cut data field would otherwise decode as a shorter frame.
+"""
+
+from __future__ import annotations
+
+import gzip
+import io
+import os
+import zlib
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any, Final
+
+import can
+from can.io.asc import ASCReader
+from can.io.blf import BLFParseError, BLFReader
+from can.io.canutils import CanutilsLogReader
+from can.io.csv import CSVReader
+from can.io.trc import TRCReader
+
+#: Formats by suffix: (name, kind). "text" readers get a line-counting file, "binary" a byte-counting one.
+FORMATS: Final[dict[str, tuple[str, str]]] = {
+    ".log": ("candump", "text"),
+    ".asc": ("asc", "text"),
+    ".trc": ("trc", "text"),
+    ".csv": ("csv", "text"),
+    ".blf": ("blf", "binary"),
+    ".mf4": ("mf4", "mdf"),
+}
+#: Suffixes :func:`open_writer` can write (python-can's writers); .mf4 needs asammdf.
+WRITE_SUFFIXES: Final = (".log", ".asc", ".blf", ".trc", ".csv", ".mf4")
+
+
+class LogFormatError(Exception):
+    """A log file that cannot be read (on). ``frames`` frames before ``position`` were read and yielded."""
+
+    def __init__(self, path: str | Path, position: str, problem: str, frames: int) -> None:
+        self.path = str(path)
+        self.position = position
+        self.problem = problem
+        self.frames = frames
+        super().__init__(f"{self.path}: {position}: {problem} ({frames} frames read before it)")
+
+
+def log_format(path: str | Path) -> tuple[str, str, bool]:
+    """(format name, kind, gzip-compressed) of a log file by its suffix; ValueError for an unknown one."""
+    p = Path(path)
+    suffixes = [s.lower() for s in p.suffixes]
+    gz = bool(suffixes) and suffixes[-1] == ".gz"
+    suffix = (suffixes[-2] if len(suffixes) >= 2 else "") if gz else (suffixes[-1] if suffixes else "")
+    if suffix not in FORMATS:
+        known = ", ".join(sorted(FORMATS))
+        raise ValueError(f"{p}: unknown log format {''.join(p.suffixes) or '(no suffix)'!r}; one of {known}")
+    name, kind = FORMATS[suffix]
+    if gz and kind != "text":
+        raise ValueError(f"{p}: only text formats can be read gzip-compressed")
+    return name, kind, gz
+
+
+def mf4_available() -> bool:
+    """asammdf is importable (the ``[mf4]`` extra)."""
+    try:
+        import asammdf  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Position-tracking file wrappers
+# ---------------------------------------------------------------------------------------------------------
+
+
+class _CountingBinary(io.RawIOBase):
+    """A binary file that counts the bytes read (progress, error offsets)."""
+
+    def __init__(self, f: IO[bytes]) -> None:
+        super().__init__()
+        self._f = f
+        self.pos = 0
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, b: Any) -> int:
+        data = self._f.read(len(b))
+        n = len(data)
+        b[:n] = data
+        self.pos += n
+        return n
+
+    def read(self, size: int | None = -1) -> bytes:
+        data = self._f.read(-1 if size is None else size)
+        self.pos += len(data)
+        return data
+
+    def tell(self) -> int:
+        return self.pos
+
+    def close(self) -> None:
+        self._f.close()
+        super().close()
+
+
+class _LineCounter:
+    """A text file for python-can's text readers that counts lines and refuses an unterminated last line."""
+
+    def __init__(self, f: IO[str], binary: _CountingBinary) -> None:
+        self._f = f
+        self.binary = binary
+        self.line = 0
+        self.truncated_line: int | None = None
+        self.closed = False
+
+    def __iter__(self) -> _LineCounter:
+        return self
+
+    def __next__(self) -> str:
+        line = self._f.readline()
+        if not line:
+            raise StopIteration
+        self.line += 1
+        if not line.endswith("\n"):
+            # The writer was cut off mid-line: do not let the reader parse half a frame.
+            self.truncated_line = self.line
+            raise StopIteration
+        return line
+
+    def readline(self) -> str:
+        try:
+            return next(self)
+        except StopIteration:
+            return ""
+
+    def close(self) -> None:
+        self.closed = True
+        self._f.close()
+
+    def __enter__(self) -> _LineCounter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class _StrictTRCReader(TRCReader):
+    """python-can's TRC reader, but a line it cannot parse is an error rather than a warning."""
+
+    def _parse_line(self, line: str) -> can.Message | None:
+        cols = tuple(line.split(maxsplit=self._num_columns))
+        try:
+            return self._parse_cols(cols)
+        except IndexError:
+            raise ValueError(f"cannot parse message line {line.strip()[:60]!r}") from None
+
+
+_TEXT_READERS: Final[dict[str, Callable[[Any], Any]]] = {
+    "candump": CanutilsLogReader,
+    "asc": ASCReader,
+    "trc": _StrictTRCReader,
+    "csv": CSVReader,
+}
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Reading
+# ---------------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class LogProgress:
+    """How far a :class:`LogReader` has come: bytes of the (compressed) file, and frames."""
+
+    bytes_read: int = 0
+    bytes_total: int = 0
+    frames: int = 0
+
+    @property
+    def fraction(self) -> float:
+        return min(self.bytes_read / self.bytes_total, 1.0) if self.bytes_total > 0 else 0.0
+
+
+class LogReader:
+    """Iterate the CAN frames of one log file in file order; strict (see the module docstring).
+
+    ``progress`` is updated as frames are read. Raises :class:`LogFormatError` for a truncated or garbled
+    file at the point where reading stops (frames before it have been yielded), ValueError for an unknown
+    suffix, OSError when the file cannot be opened, ImportError for .mf4 without asammdf.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.format, self.kind, self.gzip = log_format(self.path)
+        self.progress = LogProgress(bytes_total=os.path.getsize(self.path))
+
+    def __iter__(self) -> Iterator[can.Message]:
+        if self.kind == "text":
+            yield from self._read_text()
+        elif self.kind == "binary":
+            yield from self._read_blf()
+        else:
+            yield from self._read_mf4()
+
+    def _error(self, position: str, problem: str) -> LogFormatError:
+        return LogFormatError(self.path, position, problem, self.progress.frames)
+
+    def _read_text(self) -> Iterator[can.Message]:
+        raw = _CountingBinary(open(self.path, "rb"))  # noqa: SIM115 (closed by the reader below)
+        stream: IO[bytes] = gzip.GzipFile(fileobj=raw, mode="rb") if self.gzip else raw  # type: ignore[assignment]
+        text = io.TextIOWrapper(stream, encoding="utf-8", errors="strict", newline=None)
+        counter = _LineCounter(text, raw)
+        prog = self.progress
+        reader: Any = None
+        try:
+            try:
+                reader = _TEXT_READERS[self.format](counter)
+                for msg in reader:
+                    prog.frames += 1
+                    prog.bytes_read = raw.pos
+                    yield msg
+            except (
+                ValueError,
+                IndexError,
+                KeyError,
+                TypeError,
+                UnicodeDecodeError,
+                EOFError,
+                OSError,
+            ) as exc:
+                # python-can's parsers raise bare ValueErrors etc.; say where. EOFError/OSError: a cut .gz.
+                where = f"line {counter.line}" if counter.line else "header"
+                raise self._error(where, f"garbled {self.format} line: {_describe(exc)}") from None
+            if counter.truncated_line is not None:
+                raise self._error(
+                    f"line {counter.truncated_line}", "truncated: the last line has no line end"
+                )
+            prog.bytes_read = prog.bytes_total
+        finally:
+            counter.close()
+
+    def _read_blf(self) -> Iterator[can.Message]:
+        raw = _CountingBinary(open(self.path, "rb"))  # noqa: SIM115
+        prog = self.progress
+        size = prog.bytes_total
+        reader: BLFReader | None = None
+        try:
+            try:
+                reader = BLFReader(raw)  # type: ignore[arg-type]
+            except Exception as exc:
+                raise self._error("byte 0", f"not a BLF file header: {_describe(exc)}") from None
+            try:
+                for msg in reader:
+                    prog.frames += 1
+                    prog.bytes_read = raw.pos
+                    yield msg
+            except (zlib.error, ValueError, BLFParseError) as exc:
+                raise self._error(
+                    f"container ending at byte {raw.pos}, frame {prog.frames}",
+                    f"garbled BLF object: {_describe(exc)}",
+                ) from None
+            # python-can stops quietly where a container is cut off; the header says how long it should be.
+            tail = len(getattr(reader, "_tail", b"") or b"")
+            declared = int(getattr(reader, "file_size", 0) or 0)
+            if declared and declared != size:
+                raise self._error(
+                    f"byte {size}, frame {prog.frames}",
+                    f"truncated: the BLF header declares {declared} bytes, the file has {size}",
+                )
+            if tail:
+                raise self._error(
+                    f"byte {raw.pos}, frame {prog.frames}", f"truncated: {tail} bytes of an incomplete object"
+                )
+            prog.bytes_read = size
+        finally:
+            raw.close()
+
+    def _read_mf4(self) -> Iterator[can.Message]:
+        if not mf4_available():
+            raise ImportError(f"{self.path}: reading .mf4 needs asammdf (pip install 'estimatord[mf4]')")
+        from can.io.mf4 import MF4Reader
+
+        prog = self.progress
+        try:
+            reader = MF4Reader(self.path)
+        except Exception as exc:  # asammdf raises its own MdfException and plain ValueErrors
+            raise self._error("MDF structure", f"cannot open MDF file: {_describe(exc)}") from None
+        try:
+            for msg in reader:
+                prog.frames += 1
+                yield msg
+        except Exception as exc:
+            raise self._error(f"frame {prog.frames}", f"garbled MDF data: {_describe(exc)}") from None
+        finally:
+            reader.stop()
+        prog.bytes_read = prog.bytes_total
+
+
+def _describe(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def read_log(path: str | Path) -> Iterator[can.Message]:
+    """The frames of one log file (strict; see :class:`LogReader`)."""
+    return iter(LogReader(path))
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Writing
+# ---------------------------------------------------------------------------------------------------------
+
+
+def open_writer(path: str | Path, **kwargs: Any) -> can.io.generic.MessageWriter:
+    """python-can's writer for the suffix of ``path`` (.log, .asc, .blf, .trc, .csv, .mf4; ``.gz`` too).
+
+    Use as a context manager; ``on_message_received(msg)`` writes one frame.
+    """
+    p = Path(path)
+    suffix = (
+        p.suffixes[-2].lower() if p.suffix.lower() == ".gz" and len(p.suffixes) >= 2 else p.suffix.lower()
+    )
+    if suffix not in WRITE_SUFFIXES:
+        raise ValueError(f"{p}: cannot write log format {suffix!r}; one of {', '.join(WRITE_SUFFIXES)}")
+    if suffix == ".mf4" and not mf4_available():
+        raise ImportError(f"{p}: writing .mf4 needs asammdf (pip install 'estimatord[mf4]')")
+    writer: can.io.generic.MessageWriter = can.Logger(p, **kwargs)
+    return writer
+
+
+def write_log(path: str | Path, messages: Iterable[can.Message], **kwargs: Any) -> int:
+    """Write ``messages`` to ``path`` in the format of its suffix. Returns the number of frames."""
+    n = 0
+    with open_writer(path, **kwargs) as writer:
+        for msg in messages:
+            writer.on_message_received(msg)
+            n += 1
+    return n

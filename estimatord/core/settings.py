@@ -2,7 +2,10 @@
 ``output:`` configuration sections). Plain frozen dataclasses: the configuration loader builds them from YAML
 by field name (unknown keys are errors), so every field here is a documented configuration key.
 
-The core helper owns these; defaults are the tuned values of the reference vehicle.
+The core engineer owns these. Defaults are physically reasoned starting values for a 1-3 t road car
+(see the comments); the simulator's tuning seeds may refine them. Parameters of the PEA are in the *scaled*
+coordinates of eq. 24 (see :mod:`estimatord.core.model`): Θ_g = [g·s, F_ref/m, β] in m/s², with
+F_ref = vehicle.mass_kg · scale_accel_mps2, so the gains below do not depend on the vehicle's size.
 """
 
 from __future__ import annotations
@@ -13,20 +16,48 @@ from dataclasses import dataclass
 @dataclass(frozen=True)
 class EstimatorSettings:
     method: str = "pea"  # one of types.ESTIMATORS
-    rate_hz: float = 100.0
-    filter_time_constant_s: float = 0.5  # k of eq. 12
-    forgetting_per_s: float = 0.05  # k_FF of eq. 11b/11c
+    rate_hz: float = 100.0  # fixed rate of the discretised filters (the daemon's tick)
+    # k of eq. 12: the input filters. Short, because the gradient path lags by about k (paper notes: a second
+    # of lag costs tenths of a percent of grade); long enough to keep speed quantisation out of κ = (v-v_f)/k.
+    filter_time_constant_s: float = 0.3
+    # k_FF of eq. 11b/11c/20 for the coupled PEA (III-A): a memory of 1/k_FF = 2 s, so the gradient can be
+    # tracked; the mass is smoothed by the supervised output filter behind it.
+    forgetting_per_s: float = 0.5
+    scale_accel_mps2: float = 1.0  # eq. 24: F_ref = mass_kg * this; both scaled parameters are then O(1)
     use_fusion: bool = True  # accelerometer rows, eq. 17-20
-    accel_weight: float = 1.0  # weight of the accelerometer rows relative to the force row
-    gamma_s: float = 1.0  # Γ diagonal (scaled parameters)
-    gamma_b: float = 1.0
-    observer_gain: float = 5.0  # Luenberger L (1/s)
-    observer_error_gain: float = 0.0  # F of eq. 9
-    omega1: float = 0.1  # finite-time weight
-    omega2: float = 1.0  # exponential weight
+    accel_weight: float = 1.0  # weight of the accelerometer rows relative to the force row (eq. 19)
+    estimate_accel_bias: bool = False  # third parameter β: a_x = dv/dt + g sin θ + β (3x3 M)
+    gamma_s: float = 50.0  # Γ diagonal (scaled gradient parameter)
+    gamma_b: float = 50.0  # Γ diagonal (scaled inverse-mass parameter)
+    gamma_bias: float = 5.0  # Γ entry of the accelerometer bias (slow)
+    observer_gain: float = 5.0  # Luenberger L of eq. 10 (1/s)
+    observer_error_gain: float = 0.2  # F of eq. 9 (scalar: only speed is observed)
+    omega1: float = 1.0  # finite-time weight ω1 of eq. 11a
+    omega2: float = 10.0  # exponential weight ω2 of eq. 11a
     omega_s: float = 1.0  # Ω diagonal
     omega_b: float = 1.0
-    finite_time_epsilon: float = 1e-3  # regularisation of the finite-time term's norm
+    omega_bias: float = 1.0
+    finite_time_epsilon: float = 1e-3  # regularisation ε of the finite-time term: e/(‖e‖+ε), units of M·Θ
+    warmup_s: float = 2.0  # filters settle (≈ 6k) before the regressor takes data, after start or a gap
+    # In-series structure (III-B): two single-parameter PEAs.
+    series_gradient_forgetting_per_s: float = 1.0  # gradient estimator: fast memory (tracks the road)
+    series_mass_forgetting_per_s: float = 0.02  # mass estimator: 50 s of *accepted* data
+    series_gamma: float = 50.0
+    # Weight of the fixed-mass force row in the gradient estimator when the accelerometer rows are present.
+    # The force row carries the mass error into the gradient (δp1 ≈ ū·δp2), and a gradient estimator that
+    # absorbs it leaves the mass estimator nothing to learn from; the kinematic row does not. Without fusion
+    # the force row is the only row (and III-B cannot separate mass from gradient: documented, tested).
+    series_force_row_weight: float = 0.2
+    # Baselines (appendix B, C; Vahidi et al.). Rates are per second (λ of eq. 35).
+    rls_forgetting_per_s: float = 0.02  # single-parameter RLS for 1/m (eq. 34-36)
+    rls_multi_forgetting_grade_per_s: float = 1.0  # vector forgetting: fast for grade
+    rls_multi_forgetting_mass_per_s: float = 0.02  # ... slow for mass
+    # Appendix C / Table III, continuous-time intensities in the scaled states [v, F_ref/m]:
+    kf_q_speed: float = 0.01  # Q for speed, (m/s²)²·s (Table III systematic noise, first entry)
+    kf_q_param: float = 1e-4  # Q for F_ref/m, (m/s²)²/s (Table III's 1 would let the mass wander freely)
+    kf_r_speed: float = 0.01  # R for the measured speed, (m/s)²·s (Table III)
+    supervise_baselines: bool = True  # gate the baselines' mass update with the same supervisor
+    fault_hold_s: float = 1.0  # FAULT status shown at least this long after a numerical reset
 
 
 @dataclass(frozen=True)
@@ -36,8 +67,11 @@ class SupervisorSettings:
     enable_low_drive_force: bool = True
     min_drive_force_n: float = 300.0
     enable_braking: bool = True
+    brake_pressure_threshold_bar: float = 2.0
+    brake_torque_threshold_nm: float = 100.0
     enable_converter_slip: bool = True
     max_slip_ratio: float = 0.05
+    slip_min_engine_rpm: float = 500.0  # below this the slip ratio is meaningless (engine off / stalling)
     enable_gear_shift: bool = True
     enable_condition_number: bool = True
     max_condition_number: float = 200.0
@@ -47,17 +81,25 @@ class SupervisorSettings:
     max_lat_accel_mps2: float = 3.0
     enable_reverse: bool = True
     enable_standstill: bool = True
+    standstill_speed_mps: float = 0.2
+    enable_not_in_gear: bool = True
     hysteresis_fraction: float = 0.1  # relative band around each threshold
-    hold_off_s: float = 1.0  # after every criterion clears
+    # After each criterion clears. Longer than the input filters plus the coupled regressor's memory
+    # (≈ 3k + 1/k_FF ≈ 3 s), so that data seen through the filters during the event has washed out.
+    hold_off_s: float = 3.0
 
 
 @dataclass(frozen=True)
 class OutputSettings:
-    structure: str = "output-filter"  # "output-filter" (III-A) or "in-series" (III-B)
+    # "output-filter" (III-A) or "in-series" (III-B); estimator.method "pea-series" forces "in-series".
+    structure: str = "output-filter"
     mass_process_noise_kg2_per_s: float = 0.01
-    mass_measurement_noise_kg2: float = 2500.0
-    gradient_process_noise_pct2_per_s: float = 1.0
+    # Variance of one *independent* mass sample of the estimator; successive samples are correlated over the
+    # regressor memory 1/k_FF, so the Kalman update counts k_FF·dt independent samples per tick.
+    mass_measurement_noise_kg2: float = 40000.0
+    gradient_process_noise_pct2_per_s: float = 4.0
     gradient_measurement_noise_pct2: float = 0.25
     initial_mass_std_kg: float = 300.0
     valid_mass_std_kg: float = 60.0
     restored_std_widen_kg: float = 150.0
+    valid_gradient_std_pct: float = 2.0

@@ -1,0 +1,94 @@
+"""The output stage: the supervised constant-parameter Kalman filter of section III-A (Fig. 2) for the mass,
+a light random-walk filter for the gradient, and the statuses of both.
+
+Mass (III-A). A Kalman filter for a constant parameter m, measurement z = the estimator's mass:
+    predict  P ← P + q·h
+    update   K = P/(P + R_d),  m ← m + K(z - m),  P ← (1 - K)·P
+run only while the supervisor allows adaptation; "paused" is all gains zero: m and P held (section III-A;
+Appendix A, part B: the halts do not break stability). The measurement noise is not a fixed guess: the
+estimator's mass is strongly correlated over its regressor memory 1/k, so each tick carries k·h
+independent samples, R_d = σ_z²/(k·h), where σ_z² is the running variance of z itself (over a window of
+1/k, while adapting; the configured ``mass_measurement_noise_kg2`` is its starting value). The spread
+then reflects what the source actually does: a settled noise-free estimate gets a small std, a noisy one a
+large std. A bias (e.g. from a mis-reported force) is, as always, invisible to any spread.
+
+The in-series structure (III-B) feeds the same filter with the switched mass estimator's value; the
+gradient filter runs whenever the inputs are valid (the gradient is not paused by the mass criteria).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from . import layout as L
+from .types import EstimateStatus
+
+ST_INIT = int(EstimateStatus.INIT)
+ST_CONVERGING = int(EstimateStatus.CONVERGING)
+ST_VALID = int(EstimateStatus.VALID)
+ST_HELD = int(EstimateStatus.HELD)
+ST_INVALID = int(EstimateStatus.INVALID)
+ST_FAULT = int(EstimateStatus.FAULT)
+
+
+@njit(cache=True)
+def mass_filter(st: np.ndarray, pr: np.ndarray, z: float, adapt: bool) -> None:
+    """One tick of the supervised constant-parameter Kalman filter (III-A); holds when ``adapt`` is False."""
+    if not adapt or not math.isfinite(z):
+        return
+    h = pr[L.P_DT]
+    kdec = pr[L.P_K_MASS_DECORR]
+    alpha = min(1.0, kdec * h)  # variance window ≈ the source's memory 1/k
+    if st[L.S_KSTARTED] < 0.5:
+        st[L.S_KMU] = z
+        st[L.S_KSTARTED] = 1.0
+    else:
+        d = z - st[L.S_KMU]
+        st[L.S_KMU] += alpha * d
+        st[L.S_KVAR] += alpha * (d * d - st[L.S_KVAR])
+    var = max(st[L.S_KVAR], 1.0)
+    p = st[L.S_KP] + pr[L.P_Q_MASS] * h
+    r = var / (kdec * h)
+    k = p / (p + r)
+    st[L.S_KM] += k * (z - st[L.S_KM])
+    st[L.S_KP] = (1.0 - k) * p
+    st[L.S_ADAPTED] = 1.0
+
+
+@njit(cache=True)
+def gradient_filter(st: np.ndarray, pr: np.ndarray, z_pct: float) -> None:
+    """Random-walk Kalman filter on the gradient (%): light smoothing, and a spread."""
+    if not math.isfinite(z_pct):
+        return
+    p = st[L.S_KGP] + pr[L.P_Q_GRAD] * pr[L.P_DT]
+    k = p / (p + pr[L.P_R_GRAD])
+    st[L.S_KG] += k * (z_pct - st[L.S_KG])
+    st[L.S_KGP] = (1.0 - k) * p
+
+
+@njit(cache=True)
+def mass_status(st: np.ndarray, pr: np.ndarray, adapting: bool, std: float) -> int:
+    """Status of the broadcast mass, and bookkeeping of the last trusted value."""
+    if st[L.S_FAULT_T] > 0.0:
+        return ST_FAULT
+    if adapting:
+        if std <= pr[L.P_VALID_STD]:
+            st[L.S_EVER_VALID] = 1.0
+            return ST_VALID
+        return ST_CONVERGING
+    if st[L.S_EVER_VALID] > 0.5:
+        return ST_HELD
+    if st[L.S_ADAPTED] > 0.5 or st[L.S_RESTORED] > 0.5:
+        return ST_CONVERGING
+    return ST_INIT
+
+
+@njit(cache=True)
+def remember_trusted(st: np.ndarray, status: int, mass: float, std: float) -> None:
+    if status == ST_VALID:
+        st[L.S_TRUST_M] = mass
+        st[L.S_TRUST_STD] = std
+        st[L.S_HAVE_TRUST] = 1.0

@@ -1,0 +1,288 @@
+"""The daemon's per-tick pipeline, shared by the live daemon and the log replay.
+
+One tick at monotonic time ``now``: the decoder's snapshot of the inputs (NaN where stale or invalid), one
+step of the estimator (supervisor, PEA, output stage), then the bookkeeping that feeds back into the
+estimator: a door opened at standstill or the ignition switched on makes the mass on the bus a prior again
+(``Estimator.restore`` with the current value, spread widened by the core), and the "restored" flag of the
+mass frame clears after :data:`RESTORE_CONFIRM_S` of unpaused adaptation.
+
+:meth:`TickPipeline.tick` is that tick, one call per tick (the daemon). :meth:`TickPipeline.replay` runs the
+same pipeline over recorded frames as fast as possible: frames are decoded in order with their recorded
+timestamps as arrival times, ticks fall on ``t0 + k·dt`` (``t0`` the first frame's timestamp; the frames with
+a timestamp up to and including a tick's time are decoded before it), the snapshots are collected and the
+estimator's batch kernel (``Estimator.run``, the same numbers as repeated ``step``) runs over them in chunks,
+split where a door/ignition edge restores the estimator, so the result equals tick-by-tick stepping.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Final
+
+import can
+import numpy as np
+
+from estimatord.core.types import IN_DOOR_OPEN, IN_IGNITION, IN_V, N_INPUTS, EstimateStatus
+
+if TYPE_CHECKING:
+    from estimatord.config import Config
+
+#: Seconds of unpaused mass adaptation this drive after which a restored mass counts as confirmed.
+RESTORE_CONFIRM_S: Final = 20.0
+#: Below this speed the vehicle counts as standing (a door opening then may change the payload).
+STANDSTILL_MPS: Final = 0.5
+
+# Columns of an estimator row (OUTPUT_COLUMNS[1:]).
+R_MASS, R_MASS_STD, R_GRAD, R_GRAD_STD, R_MASS_STATUS, R_GRAD_STATUS, R_REASONS, R_COND = range(8)
+N_ROW: Final = 8
+
+_ADAPTING: Final = (float(EstimateStatus.CONVERGING), float(EstimateStatus.VALID))
+
+
+@dataclass
+class TickEvent:
+    """Something a tick changed that the daemon logs: ``kind`` is "mass_suspect" or "restored_confirmed"."""
+
+    kind: str
+    reason: str = ""
+    mass_kg: float = math.nan
+    std_kg: float = math.nan
+
+
+@dataclass
+class ReplayResult:
+    """Estimates of a replay: one row per tick."""
+
+    t_s: np.ndarray  # tick times, in the log's time base
+    rows: np.ndarray  # [T, 8] OUTPUT_COLUMNS[1:]
+    inputs: np.ndarray  # [T, N_INPUTS] the snapshots the estimator saw (NaN: stale/invalid)
+    restored: np.ndarray  # [T] bool: the mass frame's "restored" flag
+    frames: int = 0
+    time_backwards: int = 0  # frames whose timestamp went backwards (taken at the last time instead)
+    events: list[tuple[float, TickEvent]] = field(default_factory=list)
+    error: Exception | None = None  # what stopped the frames early (the estimates before it are kept)
+
+
+class TickPipeline:
+    """Decoder + estimator + the daemon's feedback bookkeeping. Build from a validated :class:`Config`."""
+
+    def __init__(self, config: Config, estimator: Any = None, decoder: Any = None) -> None:
+        # Late imports: numba and cantools are heavy; the CLI imports modules that import this one.
+        from estimatord.core.estimator import Estimator
+        from estimatord.io.codec import InputDecoder
+
+        self.config = config
+        self.decoder = decoder if decoder is not None else InputDecoder(config)
+        self.estimator = (
+            estimator
+            if estimator is not None
+            else Estimator(
+                config.vehicle, config.estimator, config.supervisor, config.output, config.available
+            )
+        )
+        self.dt = float(self.estimator.dt)
+        self._available = np.asarray(config.available, dtype=bool)
+        self.restored = False
+        self.adapted_this_drive_s = 0.0
+        self.adapted_total_s = 0.0
+        self._prev_door = 0.0
+        self._prev_ign = math.nan
+
+    # ----------------------------------------------------------------------------------------- restore --
+    def restore(self, mass_kg: float, mass_std_kg: float, adapted_total_s: float = 0.0) -> None:
+        """Seed from the persisted state (the daemon's start): the mass on the bus is "restored"."""
+        self.estimator.restore(mass_kg, mass_std_kg)
+        self.restored = True
+        self.adapted_total_s = adapted_total_s
+
+    # ------------------------------------------------------------------------------------ live, per tick --
+    def tick(self, now: float) -> tuple[np.ndarray, np.ndarray, list[TickEvent]]:
+        """One tick at monotonic time ``now``: (inputs, row, events). ``row`` is the estimator's reused
+        buffer (copy it to keep it)."""
+        inputs, _ages = self.decoder.snapshot(now)
+        row = self.estimator.step(inputs)
+        events: list[TickEvent] = []
+        if self._track_adaptation(row):
+            events.append(TickEvent("restored_confirmed", mass_kg=float(row[R_MASS])))
+        trigger = self._door_ignition_trigger(inputs)
+        if trigger is not None:
+            ev = self._mass_suspect(trigger, row)
+            if ev is not None:
+                events.append(ev)
+        return inputs, row, events
+
+    def _track_adaptation(self, row: np.ndarray) -> bool:
+        """Count unpaused adaptation time; True when it confirms a restored mass (the flag clears)."""
+        if row[R_REASONS] == 0 and row[R_MASS_STATUS] in _ADAPTING:
+            self.adapted_this_drive_s += self.dt
+            self.adapted_total_s += self.dt
+            if self.restored and self.adapted_this_drive_s >= RESTORE_CONFIRM_S:
+                self.restored = False
+                return True
+        return False
+
+    def _door_ignition_trigger(self, inputs: np.ndarray) -> str | None:
+        """A door opened at standstill, or the ignition switched on: the payload may have changed."""
+        trigger = None
+        if self._available[IN_DOOR_OPEN]:
+            door = inputs[IN_DOOR_OPEN]
+            v = inputs[IN_V]
+            if door == 1.0 and self._prev_door != 1.0 and (not math.isfinite(v) or abs(v) < STANDSTILL_MPS):
+                trigger = "door opened at standstill"
+            if math.isfinite(door):
+                self._prev_door = door
+        if self._available[IN_IGNITION]:
+            ign = inputs[IN_IGNITION]
+            if ign == 1.0 and self._prev_ign == 0.0:
+                trigger = "ignition switched on"
+            if math.isfinite(ign):
+                self._prev_ign = ign
+        return trigger
+
+    def _mass_suspect(self, trigger: str, row: np.ndarray) -> TickEvent | None:
+        """Make the current mass a prior again (spread widened by the core), flag it restored."""
+        mass, std = float(row[R_MASS]), float(row[R_MASS_STD])
+        if not (math.isfinite(mass) and math.isfinite(std)):
+            return None
+        v = self.config.vehicle
+        mass = min(max(mass, v.mass_min_kg), v.mass_max_kg)
+        new_std = math.hypot(std, self.config.output.restored_std_widen_kg)
+        self.estimator.restore(mass, std)
+        self.restored = True
+        self.adapted_this_drive_s = 0.0
+        return TickEvent("mass_suspect", reason=trigger, mass_kg=mass, std_kg=new_std)
+
+    # --------------------------------------------------------------------------------- offline, batched --
+    def replay(
+        self,
+        frames: Iterable[can.Message],
+        *,
+        chunk: int = 1 << 15,
+        on_progress: Callable[[int], None] | None = None,
+        t0: float | None = None,
+    ) -> ReplayResult:
+        """Run the pipeline over recorded frames (see the module docstring).
+
+        If iterating ``frames`` raises (a truncated or garbled log), the estimates up to that point are kept:
+        the result holds them and the exception in ``error``; nothing is raised."""
+        col = ReplayCollector(self, chunk=chunk, t0=t0)
+        error: Exception | None = None
+        n = 0
+        try:
+            for msg in frames:
+                col.add(msg)
+                n += 1
+                if on_progress is not None and not n & 0x3FFF:
+                    on_progress(n)
+        except Exception as exc:
+            error = exc
+        res = col.finish()
+        res.error = error
+        return res
+
+
+class ReplayCollector:
+    """The replay state machine: frames in, ticks out, batched through the estimator's kernel."""
+
+    def __init__(self, pipe: TickPipeline, chunk: int = 1 << 15, t0: float | None = None) -> None:
+        self.pipe = pipe
+        self.dt = pipe.dt
+        self.chunk = max(int(chunk), 1)
+        self.t0 = t0
+        self.k = 0  # next tick index
+        self.next_t = math.nan if t0 is None else t0
+        self.last_ts = -math.inf
+        self.frames = 0
+        self.time_backwards = 0
+        self._buf = np.empty((self.chunk, N_INPUTS))
+        self._nbuf = 0
+        self._pending: list[tuple[int, str]] = []  # (buffer index, trigger) within the current buffer
+        self._t: list[np.ndarray] = []
+        self._rows: list[np.ndarray] = []
+        self._inputs: list[np.ndarray] = []
+        self._restored: list[np.ndarray] = []
+        self.events: list[tuple[float, TickEvent]] = []
+        self._tick_k0 = 0  # tick index of buffer row 0
+
+    def add(self, msg: can.Message) -> None:
+        ts = float(msg.timestamp)
+        if ts < self.last_ts:
+            self.time_backwards += 1
+            ts = self.last_ts
+        self.last_ts = ts
+        if self.t0 is None:
+            self.t0 = ts
+            self.next_t = ts
+        # Ticks strictly before this frame's time happen before it is decoded (frames at a tick's time are
+        # decoded before that tick).
+        while self.next_t < ts:
+            self._tick(self.next_t)
+        self.pipe.decoder.decode(msg, now=ts)
+        self.frames += 1
+
+    def _tick(self, t: float) -> None:
+        inputs, _ = self.pipe.decoder.snapshot(t)
+        j = self._nbuf
+        self._buf[j] = inputs
+        self._nbuf = j + 1
+        trigger = self.pipe._door_ignition_trigger(inputs)
+        self.k += 1
+        assert self.t0 is not None
+        self.next_t = self.t0 + self.k * self.dt
+        if trigger is not None:
+            # The restore needs this tick's row: run the batch up to here, then restore, then go on.
+            self._flush(trigger)
+        elif self._nbuf == self.chunk:
+            self._flush(None)
+
+    def _flush(self, trigger: str | None) -> None:
+        n = self._nbuf
+        if n == 0:
+            return
+        pipe = self.pipe
+        xs = self._buf[:n].copy()
+        rows = pipe.estimator.run(xs)
+        restored = np.empty(n, dtype=bool)
+        # The restored flag and adaptation time, exactly as tick() tracks them row by row.
+        for i in range(n):
+            if pipe._track_adaptation(rows[i]):
+                self.events.append((self._tick_time(self._tick_k0 + i), TickEvent("restored_confirmed")))
+            restored[i] = pipe.restored
+        if trigger is not None:
+            ev = pipe._mass_suspect(trigger, rows[n - 1])
+            if ev is not None:
+                self.events.append((self._tick_time(self._tick_k0 + n - 1), ev))
+                # The daemon sends the frames of this tick after the restore: the flag shows already.
+                restored[n - 1] = pipe.restored
+        self._t.append(self._tick_time(self._tick_k0 + np.arange(n)))
+        self._rows.append(rows)
+        self._inputs.append(xs)
+        self._restored.append(restored)
+        self._tick_k0 += n
+        self._nbuf = 0
+
+    def _tick_time(self, k: Any) -> Any:
+        assert self.t0 is not None
+        return self.t0 + k * self.dt
+
+    def finish(self) -> ReplayResult:
+        """Ticks up to the last frame's time, flushed; the result so far."""
+        if self.t0 is not None:
+            while self.next_t <= self.last_ts:
+                self._tick(self.next_t)
+        self._flush(None)
+
+        def cat(parts: list[np.ndarray], shape: tuple[int, ...], dtype: Any = float) -> np.ndarray:
+            return np.concatenate(parts) if parts else np.empty(shape, dtype=dtype)
+
+        return ReplayResult(
+            t_s=cat(self._t, (0,)),
+            rows=cat(self._rows, (0, N_ROW)),
+            inputs=cat(self._inputs, (0, N_INPUTS)),
+            restored=cat(self._restored, (0,), bool),
+            frames=self.frames,
+            time_backwards=self.time_backwards,
+            events=self.events,
+        )

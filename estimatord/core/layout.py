@@ -8,9 +8,44 @@ to numba, so ``st[S_VF]`` costs nothing more than a named field.
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import os
+from pathlib import Path
 from typing import Final
 
 from .types import N_INPUTS
+
+#: The modules whose jitted code bakes in these constants.
+JIT_MODULES: Final = ("layout", "types", "model", "pea", "supervisor", "output", "baselines", "kernel")
+
+
+def _invalidate_stale_jit_cache() -> None:
+    """numba's on-disk cache (cache=True) is keyed on each function's *own* source file (mtime, size): it does
+    not notice when a constant imported from this file changes, and would silently run old offsets. So we keep
+    a content hash of every module that bakes these constants in; when it changes, we touch those files, which
+    makes numba recompile all of them. Read-only installs (no write access) are left alone: an installed
+    package is written whole, so its cache is consistent."""
+    here = Path(__file__).resolve().parent
+    with contextlib.suppress(OSError):
+        digest = hashlib.sha256()
+        files = [here / f"{m}.py" for m in JIT_MODULES]
+        for f in files:
+            digest.update(f.read_bytes())
+        stamp_dir = Path(os.environ.get("NUMBA_CACHE_DIR") or (here / "__pycache__"))
+        stamp = stamp_dir / "estimatord-core-jit.sha256"
+        want = digest.hexdigest()
+        if stamp.is_file() and stamp.read_text().strip() == want:
+            return
+        stamp_dir.mkdir(parents=True, exist_ok=True)
+        for f in files:
+            os.utime(f)
+        tmp = stamp.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(want)
+        tmp.replace(stamp)
+
+
+_invalidate_stale_jit_cache()
 
 MAX_GEARS: Final = 12
 

@@ -30,7 +30,7 @@ from estimatord.core.types import ESTIMATORS, INPUT_INDEX, N_INPUTS, OUTPUT_COLU
 MAX_REPORTED_LINES = 5
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="run the estimator over a recorded table of signals (CSV)")
     p.add_argument("--signals", required=True, type=Path, help="CSV of physical signals (t_s, v_mps, ...)")
     p.add_argument("--out", required=True, type=Path, help="CSV of estimates to write")

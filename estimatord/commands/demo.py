@@ -19,7 +19,7 @@ import socket
 import sys
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TextIO
@@ -79,39 +79,48 @@ class Drive:
 
     name: str
     dt: float
-    signals: np.ndarray  # [T, N_INPUTS], the ECUs' values
     t_s: np.ndarray
     mass_kg: np.ndarray  # truth
     gradient_pct: np.ndarray  # truth
     v_mps: np.ndarray  # truth
+    result: Any  # the simulator's SimResult (its ECU values and frame schedules make the traffic)
+
+    def frames(self, config: Any) -> Iterator[Any]:
+        """The drive's CAN traffic (the simulator's frame timing: phases, jitter, lost frames)."""
+        from estimatord.sim.traffic import iter_frames
+
+        end = float(self.t_s[-1])
+        for msg in iter_frames(self.result.ecu_values, self.result.schedules, self.dt, config):
+            if msg.timestamp > end:
+                return
+            yield msg
 
 
-def load_drive(name: str | None, seed: int, vehicle: Any, duration_s: float | None) -> Drive:
-    """Run the plant simulator for scenario ``name`` (None: the first one)."""
+def scenario_names() -> list[str]:
     from estimatord.sim import scenarios
 
-    names = [str(s) for s in scenarios.list_scenarios()]
-    if not names:
-        raise RuntimeError("the simulator lists no scenarios")
-    chosen = name or names[0]
+    # "custom" needs the user's speed trace: not a demo.
+    return [name for name, _ in scenarios.list_scenarios() if name != "custom"]
+
+
+def load_drive(name: str | None, seed: int, config: Any, duration_s: float | None) -> Drive:
+    """Run the plant simulator for scenario ``name`` (None: the demo's default, the rural drive)."""
+    from estimatord.sim import scenarios
+
+    names = scenario_names()
+    chosen = name or ("rural" if "rural" in names else names[0])
     if chosen not in names:
         raise KeyError(f"unknown scenario {chosen!r}; one of: {', '.join(names)}")
-    res = scenarios.run_scenario(chosen, seed, vehicle=vehicle)
+    res = scenarios.run_scenario(chosen, seed, config=config, duration_s=duration_s)
     truth = res.truth
-    t = np.asarray(truth["t_s"], dtype=float)
-    sig = np.asarray(res.signals, dtype=float)
-    dt = float(t[1] - t[0])
-    n = len(t)
-    if duration_s is not None:
-        n = min(n, max(2, int(duration_s / dt)))
     return Drive(
         name=chosen,
-        dt=dt,
-        signals=sig[:n],
-        t_s=t[:n],
-        mass_kg=np.asarray(truth["mass_kg"], dtype=float)[:n],
-        gradient_pct=np.asarray(truth["gradient_pct"], dtype=float)[:n],
-        v_mps=np.asarray(truth["v_mps"], dtype=float)[:n],
+        dt=float(res.dt_s),
+        t_s=np.asarray(truth["t_s"], dtype=float),
+        mass_kg=np.asarray(truth["mass_kg"], dtype=float),
+        gradient_pct=np.asarray(truth["gradient_pct"], dtype=float),
+        v_mps=np.asarray(truth["v_mps"], dtype=float),
+        result=res,
     )
 
 
@@ -162,7 +171,7 @@ async def run_demo(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
     from estimatord.daemon import Daemon, DaemonOptions
     from estimatord.io.codec import OutputDecoder
     from estimatord.io.notify import SystemdNotifier
-    from estimatord.io.player import PlayerProgress, play_signals
+    from estimatord.io.player import PlayerProgress, play_frames
     from estimatord.logging_setup import configure_logging, get_logger
 
     configure_logging(
@@ -178,7 +187,7 @@ async def run_demo(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
         print("estimatord demo: --speed must be positive", file=sys.stderr)
         return 2
     t_sim0 = time.monotonic()
-    drive = load_drive(args.scenario, args.seed, config.vehicle, args.duration)
+    drive = load_drive(args.scenario, args.seed, config, args.duration)
     t_sim = time.monotonic() - t_sim0
     duration = float(drive.t_s[-1] - drive.t_s[0])
     out.write(
@@ -221,12 +230,12 @@ async def run_demo(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
         async def drive_and_show() -> None:
             await daemon.ready_event.wait()
             play = asyncio.create_task(
-                play_signals(config, send, drive.signals, drive.dt, speed=speed, progress=progress)
+                play_frames(drive.frames(config), send, speed=speed, progress=progress)
             )
             try:
                 while not play.done():
                     await asyncio.sleep(0.1)
-                    k = min(progress.index, len(drive.t_s) - 1)
+                    k = min(int(progress.sim_t / drive.dt), len(drive.t_s) - 1)
                     m = decoder.latest("mass") or {}
                     g = decoder.latest("gradient") or {}
                     tm, tg = float(drive.mass_kg[k]), float(drive.gradient_pct[k])
@@ -302,8 +311,9 @@ def run(args: argparse.Namespace) -> int:
     if args.list:
         from estimatord.sim import scenarios
 
-        for name in scenarios.list_scenarios():
-            print(name)
+        for name, description in scenarios.list_scenarios():
+            if name != "custom":
+                print(f"{name:14s} {description}")
         return 0
     try:
         return asyncio.run(run_demo(args))

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import can
@@ -25,6 +25,7 @@ class PlayerProgress:
     frames: int = 0
     dropped: int = 0  # the bus refused a frame (transmit queue full, interface down)
     done: bool = False
+    sim_t: float = 0.0  # drive time reached (s)
 
     def sim_time(self, dt: float) -> float:
         return self.index * dt
@@ -68,6 +69,43 @@ async def play_signals(
                     prog.dropped += 1
             k += 1
         prog.index = k
+        prog.sim_t = k * dt
+        await asyncio.sleep(wake_s)
+    prog.done = True
+    return prog
+
+
+async def play_frames(
+    frames: Iterable[can.Message],
+    send: Callable[[can.Message], bool],
+    *,
+    speed: float = 1.0,
+    progress: PlayerProgress | None = None,
+    corrupt: Callable[[can.Message], bool] | None = None,
+    wake_s: float = 0.002,
+) -> PlayerProgress:
+    """Send time-stamped frames (``msg.timestamp`` = seconds from the start of the drive, as the
+    simulator's traffic has them) at wall time timestamp/speed after the start. ``progress.index`` counts
+    frames; ``progress.sim_t`` is the drive time reached."""
+    prog = progress if progress is not None else PlayerProgress()
+    t0 = time.monotonic()
+    it = iter(frames)
+    pending: can.Message | None = next(it, None)
+    while pending is not None:
+        sim_now = (time.monotonic() - t0) * speed
+        while pending is not None and pending.timestamp <= sim_now:
+            msg = pending
+            if corrupt is not None and corrupt(msg):
+                data = bytearray(msg.data)
+                data[-1] ^= 0x01
+                msg.data = data
+            if send(msg):
+                prog.frames += 1
+            else:
+                prog.dropped += 1
+            prog.index += 1
+            prog.sim_t = msg.timestamp
+            pending = next(it, None)
         await asyncio.sleep(wake_s)
     prog.done = True
     return prog

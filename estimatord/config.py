@@ -389,7 +389,16 @@ class _Loader:
             item_tp = args[0]
             items = [self.coerce(v, item_tp, f"{key}[{i}]") for i, v in enumerate(value)]
             return _MISSING if any(v is _MISSING for v in items) else tuple(items)
-        raise TypeError(f"unsupported config field type {tp!r} at {key}")  # programming error
+        if origin is typing.Literal:
+            choices = typing.get_args(tp)
+            if value in choices:
+                return value
+            self.err(key, f"must be one of {', '.join(map(repr, choices))}, got {value!r}")
+            return _MISSING
+        if isinstance(tp, type) and isinstance(value, tp):
+            return value  # a field type this loader does not know specially: accept its own instances
+        self.err(key, f"cannot be set from YAML value {value!r} (field type {tp!r})")
+        return _MISSING
 
     def build_dataclass(
         self, cls: type, raw: Mapping[str, Any], key: str, kwargs: dict[str, Any] | None = None

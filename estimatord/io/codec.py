@@ -150,7 +150,7 @@ class _FrameSupervisor:
         if msg.is_remote_frame:
             self._count(st, "remote_frame")
             return None
-        data = msg.data
+        data = msg.data if msg.data is not None else b""
         if len(data) != st.spec.dlc:
             self._count(st, "wrong_dlc")
             return None
@@ -165,10 +165,11 @@ class _FrameSupervisor:
         except Exception:  # cantools raises several kinds on odd payloads; a frame must never crash us
             self._count(st, "decode_error")
             return None
-        if cs is not None and cs.covers and raw[st.checksum_signal] != cs.compute_signals(raw):
+        if cs is not None and cs.covers and raw.get(st.checksum_signal) != cs.compute_signals(raw):
             self._count(st, "bad_checksum")
             return None
-        if st.counter_signal is not None and not self._check_counter(st, int(raw[st.counter_signal]), now):
+        counter = raw.get(st.counter_signal) if st.counter_signal is not None else None
+        if counter is not None and not self._check_counter(st, int(counter), now):
             return None
         st.last_rx = now
         st.last_frame_ts = float(msg.timestamp)
@@ -310,6 +311,8 @@ class InputDecoder:
             values, stamps = self._values, self._stamps
             counters, mc = self.counters, st.counters
             for r in self._readers[st.spec.name]:
+                if r.signal not in raw:
+                    continue  # a multiplexed signal that this frame's multiplexer value does not carry
                 v, bad = self._convert(r, raw)
                 if bad is not None:
                     counters[bad] += 1
@@ -326,7 +329,7 @@ class InputDecoder:
         x = raw[r.signal]
         if r.na and x in r.na:
             return math.nan, "not_available"
-        if r.quality_signal is not None and raw[r.quality_signal] not in r.quality_accept:
+        if r.quality_signal is not None and raw.get(r.quality_signal) not in r.quality_accept:
             return math.nan, "quality"
         if r.enum_map is not None:
             mapped = r.enum_map.get(int(x))

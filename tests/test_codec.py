@@ -577,3 +577,55 @@ def test_byte_checksums() -> None:
     assert not s.check(p)
     with pytest.raises(ValueError):
         Checksum("crc32")
+
+
+# Physical ranges in SI of every reference input, for the property test below.
+_SI_RANGES = {
+    "v_mps": (0.0, 320 / 3.6),
+    "engine_torque_nm": (-500.0, 2000.0),
+    "engine_speed_rpm": (0.0, 8000.0),
+    "turbine_speed_rpm": (0.0, 8000.0),
+    "brake_pressure_bar": (0.0, 250.0),
+    "brake_torque_nm": (0.0, 20000.0),
+    "ax_mps2": (-20.0, 20.0),
+    "ay_mps2": (-20.0, 20.0),
+    "yaw_rate_rps": (-200 * math.pi / 180, 200 * math.pi / 180),
+    "wheel_speed_fl_mps": (0.0, 250 / 3.6),
+    "wheel_speed_fr_mps": (0.0, 250 / 3.6),
+    "wheel_speed_rl_mps": (0.0, 250 / 3.6),
+    "wheel_speed_rr_mps": (0.0, 250 / 3.6),
+}
+_FLAGS = (
+    "shift_active",
+    "lockup_engaged",
+    "brake_switch",
+    "abs_active",
+    "esc_active",
+    "ignition_on",
+    "door_open",
+)
+
+
+@settings(max_examples=150, deadline=None)
+@given(data=st.data())
+def test_property_pack_decode_round_trip(cfg: Config, data: st.DataObject) -> None:
+    """Any in-range SI inputs (or NaN) -> InputPacker -> InputDecoder -> the same values within resolution."""
+    x = np.full(N_INPUTS, np.nan)
+    for name, (lo, hi) in _SI_RANGES.items():
+        x[I[name]] = data.draw(st.one_of(st.floats(lo, hi), st.just(math.nan)), label=name)
+    for name in _FLAGS:
+        x[I[name]] = data.draw(st.sampled_from([0.0, 1.0]), label=name)
+    x[I["gear"]] = data.draw(st.sampled_from([-1.0, 0.0, *map(float, range(1, 10)), math.nan]), label="gear")
+    packer, dec = InputPacker(cfg), InputDecoder(cfg)
+    for m in packer.frames_due(0.0, x):
+        assert dec.decode(m, now=0.0)
+    got, _ = dec.snapshot(0.0)
+    for name in (*_SI_RANGES, *_FLAGS, "gear"):
+        want = x[I[name]]
+        if math.isnan(want):
+            assert math.isnan(got[I[name]]), name
+        else:
+            m = cfg.inputs[name]
+            sig = cfg.database.get_message_by_name(m.message).get_signal_by_name(m.signal)
+            step = abs(sig.scale * m.scale) if m.map is None else 0.0
+            assert got[I[name]] == pytest.approx(want, abs=step * 0.5 + 1e-9), name

@@ -449,7 +449,8 @@ class InputPacker:
     The configuration's conversions are applied in reverse (``DBC = (SI - offset) / scale``, enum maps
     inverted, flags un-inverted); values are clamped into the DBC ranges; a NaN input goes out as its signal's
     "not available" raw value, or, where the signal has none but a quality signal is mapped, with the quality
-    signal set to a rejected value. Counters and checksums are filled in.
+    signal set to a rejected value. Where a signal has neither (a 1-bit flag), the DBC cannot carry "no
+    value" and the signal's initial (or 0) raw value goes out. Counters and checksums are filled in.
     """
 
     def __init__(self, config: Config) -> None:

@@ -8,7 +8,7 @@ an independent encoder. Where the DBC is not there (a clone without ../shared), 
 from __future__ import annotations
 
 import math
-import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import can
@@ -27,26 +27,33 @@ DBC_NAME = "ford_cgea1_2_ptcan_2011.dbc"
 I = INPUT_INDEX  # noqa: E741
 
 
-def shared_dir() -> Path:
-    env = os.environ.get("ESTIMATORD_SHARED")
-    return Path(env) if env else REPO.parent / "shared"
-
-
-FORD_DBC = shared_dir() / "dbc" / DBC_NAME
-pytestmark = pytest.mark.skipif(
-    not FORD_DBC.is_file(),
-    reason=f"Ford DBC not found at {FORD_DBC} (set ESTIMATORD_SHARED to the shared folder)",
-)
+@pytest.fixture(scope="module")
+def ford_dbc(shared_dir: Path) -> Path:
+    """The Ford DBC in the shared folder (conftest's ``shared_dir``); skips, saying where, when absent."""
+    path = shared_dir / "dbc" / DBC_NAME
+    if not path.is_file():
+        pytest.skip(f"Ford DBC not found at {path} (set ESTIMATORD_SHARED to the shared folder)")
+    return path
 
 
 @pytest.fixture(scope="module")
-def cfg() -> Config:
-    return load_config(FORD_YAML)
+def cfg(ford_dbc: Path, shared_dir: Path, monkeypatch_module: pytest.MonkeyPatch) -> Config:
+    # The YAML finds the DBC through ${ESTIMATORD_SHARED}; point it where the fixture found the folder.
+    monkeypatch_module.setenv("ESTIMATORD_SHARED", str(shared_dir))
+    c = load_config(FORD_YAML)
+    assert c.dbc_paths[0].samefile(ford_dbc)
+    return c
 
 
 @pytest.fixture(scope="module")
-def ford_db() -> cantools.database.can.Database:
-    db = cantools.database.load_file(str(FORD_DBC))
+def monkeypatch_module() -> Iterator[pytest.MonkeyPatch]:
+    with pytest.MonkeyPatch.context() as mp:
+        yield mp
+
+
+@pytest.fixture(scope="module")
+def ford_db(ford_dbc: Path) -> cantools.database.can.Database:
+    db = cantools.database.load_file(str(ford_dbc))
     assert isinstance(db, cantools.database.can.Database)
     return db
 
@@ -80,7 +87,7 @@ def brake_sys_features(
     )
 
 
-def test_check_config_passes(capsys: pytest.CaptureFixture[str]) -> None:
+def test_check_config_passes(cfg: Config, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["check-config", str(FORD_YAML)]) == 0
     out = capsys.readouterr().out
     assert "OK" in out and "BrakeSysFeatures" in out and "sum8-complement" in out

@@ -323,3 +323,15 @@ def test_available_is_a_fresh_copy() -> None:
     a = c.available
     a[:] = False
     assert c.available.any() and isinstance(c.available, np.ndarray)
+
+
+def test_fingerprint_tracks_dbc_content(tmp_path: Path) -> None:
+    dbc = data_path("reference.dbc").read_text()
+    (tmp_path / "a.dbc").write_text(dbc)
+    (tmp_path / "b.dbc").write_text(dbc.replace('"Nm" ESTD', '"Nm"  ESTD', 1))  # same meaning, other bytes
+    doc = ref()
+    doc["dbc"] = ["a.dbc", "builtin:estimatord_outputs.dbc"]
+    fa = load_config(write(tmp_path, doc, "a.yaml")).fingerprint()
+    doc["dbc"] = ["b.dbc", "builtin:estimatord_outputs.dbc"]
+    fb = load_config(write(tmp_path, doc, "b.yaml")).fingerprint()
+    assert fa != fb and len(fa) == 16 and fa == load_config(tmp_path / "a.yaml").fingerprint()

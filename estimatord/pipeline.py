@@ -8,10 +8,11 @@ mass frame clears after :data:`RESTORE_CONFIRM_S` of unpaused adaptation.
 
 :meth:`TickPipeline.tick` is that tick, one call per tick (the daemon). :meth:`TickPipeline.replay` runs the
 same pipeline over recorded frames as fast as possible: frames are decoded in order with their recorded
-timestamps as arrival times, ticks fall on ``t0 + k·dt`` (``t0`` the first frame's timestamp; the frames with
-a timestamp up to and including a tick's time are decoded before it), the snapshots are collected and the
-estimator's batch kernel (``Estimator.run``, the same numbers as repeated ``step``) runs over them in chunks,
-split where a door/ignition edge restores the estimator, so the result equals tick-by-tick stepping.
+timestamps as arrival times (whole microseconds from the first frame); ticks fall on ``t0 + k·dt`` (``t0``
+the first frame's timestamp), and the frames stamped up to and including a tick's time are decoded before
+it; the snapshots are collected and the estimator's batch kernel (``Estimator.run``, the same numbers as
+repeated ``step``) runs over them in chunks, split where a door/ignition edge restores the estimator, so the
+result equals tick-by-tick stepping.
 """
 
 from __future__ import annotations
@@ -191,9 +192,12 @@ class ReplayCollector:
         self.dt = pipe.dt
         self.chunk = max(int(chunk), 1)
         self.t0 = t0
-        self.k = 0  # next tick index
-        self.next_t = math.nan if t0 is None else t0
-        self.last_ts = -math.inf
+        self.dt_us = round(self.dt * 1e6)
+        if abs(self.dt_us * 1e-6 - self.dt) > 1e-12:
+            raise ValueError(f"estimator period {self.dt} s is not a whole number of microseconds")
+        self.k = 0  # next tick index; tick k is at t0 + k·dt
+        self.next_us = 0
+        self.last_us = 0
         self.frames = 0
         self.time_backwards = 0
         self._buf = np.empty((self.chunk, N_INPUTS))
@@ -207,30 +211,32 @@ class ReplayCollector:
         self._tick_k0 = 0  # tick index of buffer row 0
 
     def add(self, msg: can.Message) -> None:
+        # Times are integer microseconds from the first frame: every log format of one recording then gives
+        # the same arrival times (candump, ASC, TRC store µs; BLF ns; MF4 float seconds from its start), so
+        # frames fall on the same side of every tick and timeout whatever the file's time base.
         ts = float(msg.timestamp)
-        if ts < self.last_ts:
-            self.time_backwards += 1
-            ts = self.last_ts
-        self.last_ts = ts
         if self.t0 is None:
             self.t0 = ts
-            self.next_t = ts
+        us = round((ts - self.t0) * 1e6)
+        if us < self.last_us:
+            self.time_backwards += 1
+            us = self.last_us
+        self.last_us = us
         # Ticks strictly before this frame's time happen before it is decoded (frames at a tick's time are
         # decoded before that tick).
-        while self.next_t < ts:
-            self._tick(self.next_t)
-        self.pipe.decoder.decode(msg, now=ts)
+        while self.next_us < us:
+            self._tick()
+        self.pipe.decoder.decode(msg, now=us * 1e-6)
         self.frames += 1
 
-    def _tick(self, t: float) -> None:
-        inputs, _ = self.pipe.decoder.snapshot(t)
+    def _tick(self) -> None:
+        inputs, _ = self.pipe.decoder.snapshot(self.next_us * 1e-6)
         j = self._nbuf
         self._buf[j] = inputs
         self._nbuf = j + 1
         trigger = self.pipe._door_ignition_trigger(inputs)
         self.k += 1
-        assert self.t0 is not None
-        self.next_t = self.t0 + self.k * self.dt
+        self.next_us = self.k * self.dt_us
         if trigger is not None:
             # The restore needs this tick's row: run the batch up to here, then restore, then go on.
             self._flush(trigger)
@@ -264,14 +270,14 @@ class ReplayCollector:
         self._nbuf = 0
 
     def _tick_time(self, k: Any) -> Any:
-        assert self.t0 is not None
-        return self.t0 + k * self.dt
+        """Time of tick ``k`` in the log's time base."""
+        return (self.t0 if self.t0 is not None else 0.0) + k * self.dt_us * 1e-6
 
     def finish(self) -> ReplayResult:
         """Ticks up to the last frame's time, flushed; the result so far."""
         if self.t0 is not None:
-            while self.next_t <= self.last_ts:
-                self._tick(self.next_t)
+            while self.next_us <= self.last_us:
+                self._tick()
         self._flush(None)
 
         def cat(parts: list[np.ndarray], shape: tuple[int, ...], dtype: Any = float) -> np.ndarray:

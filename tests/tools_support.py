@@ -89,11 +89,13 @@ def frames_from_signals(
     dt: float = 0.01,
     t0: float = T0,
     jitter_s: float = 0.0005,
+    phase_s: float = 0.0037,
     drop_every: int = 0,
     seed: int = 1,
 ) -> list[can.Message]:
-    """The input frames for ``signals`` (row k at t0 + k·dt) at each message's cycle time, time-ordered, with
-    timestamp jitter and every ``drop_every``-th frame lost (0: none)."""
+    """The input frames for ``signals`` (row k at t0 + k·dt) at each message's cycle time, time-ordered,
+    with a phase against the estimator's tick grid, timestamp jitter and every ``drop_every``-th frame lost
+    (0: none)."""
     packer = InputPacker(config)
     rng = np.random.default_rng(seed)
     out: list[can.Message] = []
@@ -104,7 +106,8 @@ def frames_from_signals(
             i += 1
             if drop_every and i % drop_every == 0:
                 continue
-            msg.timestamp = t0 + t + float(rng.uniform(0.0, jitter_s))
+            # whole microseconds, as candump/ASC/TRC store them (every format then holds the same times)
+            msg.timestamp = t0 + round((t + phase_s + float(rng.uniform(0.0, jitter_s))) * 1e6) * 1e-6
             msg.channel = "can0"
             out.append(msg)
     out.sort(key=lambda m: m.timestamp)

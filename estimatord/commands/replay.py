@@ -31,11 +31,19 @@ MAX_REPORTED_LINES = 5
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("replay", help="run the estimator over a recorded table of signals (CSV)")
-    p.add_argument("--signals", required=True, type=Path, help="CSV of physical signals (t_s, v_mps, ...)")
-    p.add_argument("--out", required=True, type=Path, help="CSV of estimates to write")
+    p = sub.add_parser(
+        "replay",
+        help="run the estimator over recorded CAN logs (LOG...) or a table of signals (--signals CSV)",
+        description="estimatord replay LOG... --out OUT.csv [--report DIR]: recorded CAN traffic through the "
+        "daemon's pipeline (see estimatord/replay_logs.py); or --signals FILE.csv --out OUT.csv.",
+    )
+    p.add_argument("--signals", type=Path, default=None, help="CSV of physical signals (t_s, v_mps, ...)")
+    p.add_argument("--out", required=True, type=Path, help="CSV of estimates to write (a folder for LOGs)")
     p.add_argument("--estimator", choices=ESTIMATORS, default=None, help="override estimator.method")
     p.add_argument("--config", type=Path, default=None, help="vehicle configuration (default: reference)")
+    from estimatord.replay_logs import add_log_arguments  # the LOG... mode (tools)
+
+    add_log_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -136,6 +144,16 @@ def write_estimates(fh: TextIO, t: np.ndarray, est: np.ndarray) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if getattr(args, "logs", None):
+        if args.signals is not None:
+            print("estimatord replay: give either LOG files or --signals, not both", file=sys.stderr)
+            return 2
+        from estimatord.replay_logs import run_logs
+
+        return run_logs(args)
+    if args.signals is None:
+        print("estimatord replay: give LOG files or --signals FILE.csv", file=sys.stderr)
+        return 2
     from estimatord.config import ConfigError, load_config
 
     try:

@@ -51,15 +51,6 @@ def a_exc_default(t: float) -> float:
     return 0.8 * math.sin(0.4 * t) + 0.5 * math.sin(1.1 * t + 0.5) + 0.3 * math.sin(2.3 * t + 1.0)
 
 
-def v_exc_default(t: float) -> float:
-    # ∫ a_exc dt, zero at t = 0
-    return (
-        0.8 / 0.4 * (1.0 - math.cos(0.4 * t))
-        + 0.5 / 1.1 * (math.cos(0.5) - math.cos(1.1 * t + 0.5))
-        + 0.3 / 2.3 * (math.cos(1.0) - math.cos(2.3 * t + 1.0))
-    )
-
-
 @dataclass
 class PlantRun:
     t: np.ndarray
@@ -78,30 +69,33 @@ def simulate(
     vehicle: VehicleParams = REF_VEHICLE,
     v0: float = 20.0,
     a_exc: Callable[[float], float] = a_exc_default,
-    v_exc: Callable[[float], float] = v_exc_default,
-    brake: Callable[[float], float] | None = None,
+    coast_force_n: float | None = None,
+    accel_bias: float = 0.0,
 ) -> PlantRun:
-    """Integrate the plant; returns drive force, brake pressure (if ``brake`` gives a force), v and a_x."""
+    """Integrate the plant. Feed-forward force m·(a_exc + g·s) + losses(v_ref), v_ref' = a_exc, is the drive
+    force; with ``coast_force_n`` set, the drive force is floored there (engine overrun) and the rest of a
+    deceleration comes from the friction brakes (reported as brake pressure through the vehicle's gain).
+    Signals: v, drive force, brake pressure, a_x = dv/dt + g sin θ (+ ``accel_bias``)."""
     grade = grade_pct if callable(grade_pct) else (lambda _t, g=grade_pct: g)
     cmu = vehicle.rolling_resistance
     cda = 0.5 * vehicle.air_density_kg_m3 * vehicle.drag_coefficient * vehicle.frontal_area_m2
+    cvf = vehicle.viscous_loss_n_s_m
 
     def theta(t: float) -> float:
         return math.atan(grade(t) / 100.0)
 
-    def fbrake(t: float) -> float:
-        return 0.0 if brake is None else brake(t)
-
-    def fdrive(t: float) -> float:
+    def forces(t: float, vr: float) -> tuple[float, float]:
         th = theta(t)
-        vr = v0 + v_exc(t)
-        ff = mass * (a_exc(t) + G * (math.sin(th) + cmu * math.cos(th))) + vehicle.viscous_loss_n_s_m * vr
-        return ff + cda * vr * abs(vr) + fbrake(t)
+        ff = mass * (a_exc(t) + G * (math.sin(th) + cmu * math.cos(th))) + cvf * vr + cda * vr * abs(vr)
+        if coast_force_n is None or ff >= coast_force_n:
+            return ff, 0.0
+        return coast_force_n, coast_force_n - ff
 
-    def accel(t: float, v: float) -> float:
+    def deriv(t: float, v: float, vr: float) -> tuple[float, float]:
         th = theta(t)
-        f = fdrive(t) - fbrake(t) - vehicle.viscous_loss_n_s_m * v - cda * v * abs(v)
-        return f / mass - G * (math.sin(th) + cmu * math.cos(th))
+        fd, fb = forces(t, vr)
+        f = fd - fb - cvf * v - cda * v * abs(v)
+        return f / mass - G * (math.sin(th) + cmu * math.cos(th)), a_exc(t)
 
     h = 1.0 / rate_hz
     n = round(duration_s * rate_hz)
@@ -109,26 +103,33 @@ def simulate(
     hs = h / sub
     ts = np.arange(n) * h
     sig = np.full((n, N_INPUTS), np.nan)
-    fd = np.zeros(n)
-    fb = np.zeros(n)
+    fd_a = np.zeros(n)
+    fb_a = np.zeros(n)
     gp = np.zeros(n)
     v = v0
-    t = 0.0
+    vr = v0
     for i in range(n):
-        t = ts[i]
-        a_now = accel(t, v)
-        sig[i, IN_V] = v
-        fd[i] = fdrive(t)
-        fb[i] = fbrake(t)
+        t = float(ts[i])
+        a_now, _ = deriv(t, v, vr)
+        fd_a[i], fb_a[i] = forces(t, vr)
         gp[i] = grade(t)
-        sig[i, IN_DRIVE_FORCE] = fd[i]
-        sig[i, IN_BRAKE_PRESSURE] = fb[i] / vehicle.brake_gain_n_per_bar
-        sig[i, IN_AX] = a_now + G * math.sin(theta(t))
+        sig[i, IN_V] = v
+        sig[i, IN_DRIVE_FORCE] = fd_a[i]
+        sig[i, IN_BRAKE_PRESSURE] = fb_a[i] / vehicle.brake_gain_n_per_bar
+        sig[i, IN_AX] = a_now + G * math.sin(theta(t)) + accel_bias
         for j in range(sub):
             tt = t + j * hs
-            k1 = accel(tt, v)
-            k2 = accel(tt + hs / 2, v + hs / 2 * k1)
-            k3 = accel(tt + hs / 2, v + hs / 2 * k2)
-            k4 = accel(tt + hs, v + hs * k3)
-            v += hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    return PlantRun(ts, sig, mass, gp, fd, fb)
+            k1 = deriv(tt, v, vr)
+            k2 = deriv(tt + hs / 2, v + hs / 2 * k1[0], vr + hs / 2 * k1[1])
+            k3 = deriv(tt + hs / 2, v + hs / 2 * k2[0], vr + hs / 2 * k2[1])
+            k4 = deriv(tt + hs, v + hs * k3[0], vr + hs * k3[1])
+            v += hs / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+            vr += hs / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+    return PlantRun(ts, sig, mass, gp, fd_a, fb_a)
+
+
+def a_braking(t: float) -> float:
+    """Excitation with a braking event every 20 s: -2.5 m/s² for 3 s, then +1.25 m/s² for 6 s."""
+    ph = t % 20.0
+    pulse = -2.5 if 8.0 <= ph < 11.0 else (1.25 if 11.0 <= ph < 17.0 else 0.0)
+    return a_exc_default(t) * 0.6 + pulse

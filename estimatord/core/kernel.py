@@ -40,6 +40,19 @@ from .supervisor import supervise
 from .types import IN_AX, IN_V, G
 
 BIT_INPUT_INVALID = 1 << L.C_INPUT_INVALID
+#: Criteria under which the data themselves are wrong (not merely uninformative).
+CORRUPTING = (
+    (1 << L.C_LOW_SPEED)
+    | (1 << L.C_BRAKING)
+    | (1 << L.C_CONVERTER_SLIP)
+    | (1 << L.C_GEAR_SHIFT)
+    | (1 << L.C_INPUT_INVALID)
+    | (1 << L.C_ABS_ESC)
+    | (1 << L.C_HIGH_LAT)
+    | (1 << L.C_REVERSE)
+    | (1 << L.C_STANDSTILL)
+    | (1 << L.C_NOT_IN_GEAR)
+)
 BIT_ILL_CONDITIONED = 1 << L.C_ILL_CONDITIONED
 V_MAX = 120.0  # m/s: beyond this a speed is not a road car's
 AX_MAX = 30.0  # m/s²
@@ -220,7 +233,29 @@ def step(st: np.ndarray, pr: np.ndarray, x: np.ndarray, out: np.ndarray, work: n
     reasons = supervise(st, pr, x, v, f_pt, cond)
     if not warm:
         reasons |= L.BIT_WARMUP
+    # Washout of rejected data from the continuously adapting coupled regressor (III-A): the information
+    # (trace of Σφᵀφ) each tick adds, split by whether the supervisor accepted the tick, forgotten like M_N.
+    # Only criteria that flag *wrong* data count (low force or poor conditioning is just little information),
+    # and only the mass column's information u_f² (a braking row's leverage is what biases the mass).
+    if regress:
+        aff = pr[L.P_AFF]
+        trace = uf * uf * (1.0 + w * w) if fused else uf * uf
+        if (reasons & CORRUPTING) == 0:
+            st[L.S_MEM_OK] = aff * st[L.S_MEM_OK] + (1.0 - aff) * trace
+            st[L.S_MEM_PAUSED] *= aff
+        else:
+            st[L.S_MEM_PAUSED] = aff * st[L.S_MEM_PAUSED] + (1.0 - aff) * trace
+            st[L.S_MEM_OK] *= aff
+    mem_tot = st[L.S_MEM_OK] + st[L.S_MEM_PAUSED]
+    washed = mem_tot > 0.0 and st[L.S_MEM_PAUSED] <= pr[L.P_MAX_CONTAM] * mem_tot
     ok = reasons == 0 and regress
+    # The III-A output filter samples the coupled PEA, and without the accelerometer every other mass
+    # estimator takes its gradient from it: both wait until the rejected data have washed out.
+    series = pr[L.P_SERIES] > 0.5
+    needs_wash = (method == L.M_PEA and not series) or not fused
+    if ok and needs_wash and not washed:
+        ok = False
+        reasons |= L.BIT_HOLD_OFF
 
     # ---- coupled PEA (eq. 9-11): observer error term, parameter error terms, projection
     th = st[L.S_TH : L.S_TH + 3]
@@ -297,7 +332,6 @@ def step(st: np.ndarray, pr: np.ndarray, x: np.ndarray, out: np.ndarray, work: n
         st[L.S_KF_X + 0] = v
 
     # ---- select the source, output stage (III-A / III-B)
-    series = pr[L.P_SERIES] > 0.5
     if method == L.M_PEA:
         p1_src = st[L.S_THG] if series else th[0]
         p2_src = st[L.S_THM] if series else th[1]

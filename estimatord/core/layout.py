@@ -20,32 +20,31 @@ from .types import N_INPUTS
 JIT_MODULES: Final = ("layout", "types", "model", "pea", "supervisor", "output", "baselines", "kernel")
 
 
-def _invalidate_stale_jit_cache() -> None:
-    """numba's on-disk cache (cache=True) is keyed on each function's *own* source file (mtime, size): it does
-    not notice when a constant imported from this file changes, and would silently run old offsets. So we keep
-    a content hash of every module that bakes these constants in; when it changes, we touch those files, which
-    makes numba recompile all of them. Read-only installs (no write access) are left alone: an installed
-    package is written whole, so its cache is consistent."""
+def _content_addressed_jit_cache() -> None:
+    """numba's on-disk cache (cache=True) is keyed on each function's *own* source file (mtime, size): it
+    does not notice when a constant imported from another file (these offsets) changes, and would silently
+    run stale offsets. So the core's cache lives in a directory named by a hash of every module that bakes
+    these constants in: ``$NUMBA_CACHE_DIR/estimatord-<hash>`` (default base: this package's __pycache__).
+    numba falls back to its usual locations if that is not writable. Older hash directories are pruned."""
+    import shutil
+
+    import numba
+
     here = Path(__file__).resolve().parent
     with contextlib.suppress(OSError):
         digest = hashlib.sha256()
-        files = [here / f"{m}.py" for m in JIT_MODULES]
-        for f in files:
-            digest.update(f.read_bytes())
-        stamp_dir = Path(os.environ.get("NUMBA_CACHE_DIR") or (here / "__pycache__"))
-        stamp = stamp_dir / "estimatord-core-jit.sha256"
-        want = digest.hexdigest()
-        if stamp.is_file() and stamp.read_text().strip() == want:
-            return
-        stamp_dir.mkdir(parents=True, exist_ok=True)
-        for f in files:
-            os.utime(f)
-        tmp = stamp.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(want)
-        tmp.replace(stamp)
+        for m in JIT_MODULES:
+            digest.update((here / f"{m}.py").read_bytes())
+        base = Path(os.environ.get("NUMBA_CACHE_DIR") or (here / "__pycache__"))
+        target = base / f"estimatord-{digest.hexdigest()[:16]}"
+        target.mkdir(parents=True, exist_ok=True)
+        numba.config.CACHE_DIR = str(target)
+        for old in base.glob("estimatord-*"):
+            if old != target and old.is_dir():
+                shutil.rmtree(old, ignore_errors=True)
 
 
-_invalidate_stale_jit_cache()
+_content_addressed_jit_cache()
 
 MAX_GEARS: Final = 12
 
@@ -129,6 +128,7 @@ P_AFF_SM: Final = _np()  # series mass forgetting
 P_K_MASS_DECORR: Final = _np()  # decorrelation rate of the mass source (1/s) for the output filter
 P_SGAMMA: Final = _np()
 P_SFW: Final = _np()  # series force-row weight (fused)
+P_MAX_CONTAM: Final = _np()  # III-A: largest share of rejected data in M_N when the output filter adapts
 # baselines
 P_ALAM_RLS: Final = _np()
 P_ALAM_RM_G: Final = _np()
@@ -195,6 +195,8 @@ S_M: Final = _ns(9)
 S_N: Final = _ns(3)
 S_TH: Final = _ns(3)
 S_XHAT: Final = _ns()
+S_MEM_PAUSED: Final = _ns()  # information in M_N from ticks the supervisor rejected, and from accepted ticks
+S_MEM_OK: Final = _ns()
 S_COND: Final = _ns()
 # in-series (III-B): gradient estimator and mass estimator, scalar regressors
 S_MG: Final = _ns()

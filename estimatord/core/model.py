@@ -359,6 +359,7 @@ def pack_params(
     pr[L.P_STANDSTILL_V] = sup.standstill_speed_mps
     pr[L.P_HYST] = sup.hysteresis_fraction
     pr[L.P_HOLD_OFF] = sup.hold_off_s
+    pr[L.P_MAX_CONTAM] = sup.max_rejected_share
     pr[L.P_Q_MASS] = out.mass_process_noise_kg2_per_s
     pr[L.P_R_MASS] = out.mass_measurement_noise_kg2
     pr[L.P_Q_GRAD] = out.gradient_process_noise_pct2_per_s

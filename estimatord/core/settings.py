@@ -87,6 +87,11 @@ class SupervisorSettings:
     # After each criterion clears. Longer than the input filters plus the coupled regressor's memory
     # (≈ 3k + 1/k_FF ≈ 3 s), so that data seen through the filters during the event has washed out.
     hold_off_s: float = 3.0
+    # III-A: the PEA adapts continuously, so its regressor still remembers a rejected event after the
+    # criterion clears, weighted by its leverage (a braking row has |F_net| several times a cruising one).
+    # The output filter resumes only once the share of wrong data (braking, slip, shift, ABS/ESC, ...) in
+    # the mass information of M_N (Σ u_f², forgotten like M_N) is below this.
+    max_rejected_share: float = 0.02
 
 
 @dataclass(frozen=True)

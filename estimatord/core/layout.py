@@ -38,7 +38,7 @@ def _content_addressed_jit_cache() -> None:
         base = Path(os.environ.get("NUMBA_CACHE_DIR") or (here / "__pycache__"))
         target = base / f"estimatord-{digest.hexdigest()[:16]}"
         target.mkdir(parents=True, exist_ok=True)
-        numba.config.CACHE_DIR = str(target)
+        numba.config.CACHE_DIR = str(target)  # type: ignore[attr-defined]
         for old in base.glob("estimatord-*"):
             if old != target and old.is_dir():
                 shutil.rmtree(old, ignore_errors=True)

@@ -315,8 +315,10 @@ class ProgressBar:
             self.out.flush()
 
 
-def run_logs(args: argparse.Namespace, out: TextIO = sys.stdout, err: TextIO = sys.stderr) -> int:
+def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | None = None) -> int:
     """The LOG mode of ``estimatord replay``. Returns the exit status."""
+    out = sys.stdout if out is None else out
+    err = sys.stderr if err is None else err
     logs = [Path(p) for p in args.logs]
     if not args.out:
         print("estimatord replay: --out is required (the estimates CSV; a folder for several logs)", file=err)

@@ -1,0 +1,307 @@
+"""The cockpit display node: estimatord's output frames in, what a driver-facing display may show out.
+
+It receives the mass, gradient and status frames like a production receiver (through
+:class:`~estimatord.io.codec.OutputDecoder`: length, E2E checksum, alive counter, timeout of
+``timeout_factor`` x cycle time per message) and turns the latest accepted values into a *display state*
+that never carries a number the receiver may not trust:
+
+- ``no data``: the frame was never received, or not within its timeout (the sender stopped or the bus is
+  down): no value, however recent the last one was.
+- ``invalid`` / ``fault``: the sender says the value must not be used (inputs stale, numerical fault), or the
+  value field holds the "not available" raw value: no value.
+- ``init``: no estimate yet (the value field carries the nominal mass): no value.
+- ``converging``, ``valid``, ``held``: the value with its spread; ``held`` means the supervisor is pausing
+  adaptation and the last trusted value is shown (the reasons say why); a mass restored from the last drive
+  and not yet confirmed is marked ``restored``.
+
+Frames that fail their checks are dropped whole (the state keeps the previous good frame until its timeout)
+and counted by kind (``bad_checksum``, ``counter_stuck``, ...): the display flags them.
+
+:func:`display_state` is the pure part (tested without a bus); :func:`run_display` is the receive loop
+behind ``estimatord display`` (a refreshing terminal screen, or JSON lines with ``--json``/``--once``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import signal
+import sys
+import time
+from collections.abc import Callable
+from typing import Any, Final, TextIO
+
+import can
+
+from estimatord.core.types import DaemonState, EstimateStatus, Reason
+from estimatord.io.codec import OutputDecoder
+
+#: Decoder counter kinds that mean a received frame was refused (shown as a warning).
+REJECT_KINDS: Final = (
+    "wrong_dlc",
+    "bad_checksum",
+    "counter_stuck",
+    "counter_jump",
+    "counter_invalid",
+    "decode_error",
+)
+
+_TRUSTED: Final = {EstimateStatus.CONVERGING, EstimateStatus.VALID, EstimateStatus.HELD}
+
+
+def reason_names(mask: int) -> list[str]:
+    """The names of the supervisor reason bits set in ``mask`` (bits estimatord does not know: ``bitN``)."""
+    names = []
+    known = 0
+    for r in Reason:
+        if r is Reason.NONE or r.value == 0:
+            continue
+        known |= int(r)
+        if mask & int(r):
+            names.append(str(r.name).lower())
+    rest = mask & ~known
+    bit = 0
+    while rest:
+        if rest & 1:
+            names.append(f"bit{bit}")
+        rest >>= 1
+        bit += 1
+    return names
+
+
+def _estimate(values: dict[str, float] | None) -> dict[str, Any]:
+    """Display state of one estimate frame's latest values (``OutputDecoder.latest``)."""
+    if values is None or values.get("fresh", 0.0) < 0.5:
+        return {"state": "no data", "value": None, "std": None}
+    st_raw = values.get("status", math.nan)
+    try:
+        status = EstimateStatus(int(st_raw))
+    except (ValueError, OverflowError):
+        return {"state": "invalid", "value": None, "std": None}
+    value, std = values.get("value", math.nan), values.get("std", math.nan)
+    if status not in _TRUSTED:
+        return {"state": status.name.lower(), "value": None, "std": None}
+    if not math.isfinite(value):
+        return {"state": "invalid", "value": None, "std": None}
+    return {
+        "state": status.name.lower(),
+        "value": value,
+        "std": std if math.isfinite(std) else None,
+    }
+
+
+def display_state(decoder: OutputDecoder, now: float) -> dict[str, Any]:
+    """What the display shows at monotonic time ``now`` (JSON-serialisable; numbers only where usable)."""
+    mass_v = decoder.latest("mass", now) if "mass" in decoder.config.outputs else None
+    grad_v = decoder.latest("gradient", now) if "gradient" in decoder.config.outputs else None
+    stat_v = decoder.latest("status", now) if "status" in decoder.config.outputs else None
+    mass = _estimate(mass_v)
+    if mass["value"] is not None and mass_v is not None:
+        mass["restored"] = bool(mass_v.get("restored", 0.0) >= 0.5)
+    grad = _estimate(grad_v)
+    status: dict[str, Any]
+    if stat_v is None or stat_v.get("fresh", 0.0) < 0.5:
+        status = {"state": "no data"}
+    else:
+        reasons = stat_v.get("reasons", math.nan)
+        mask = int(reasons) if math.isfinite(reasons) else 0
+        try:
+            daemon = DaemonState(int(stat_v.get("daemon_state", math.nan))).name.lower()
+        except (ValueError, OverflowError):
+            daemon = "unknown"
+        cond = stat_v.get("cond_log10", math.nan)
+        status = {
+            "state": daemon,
+            "reasons": mask,
+            "reason_names": reason_names(mask),
+            "cond_log10": cond if math.isfinite(cond) else None,
+            "input_timeout": bool(stat_v.get("input_timeout", 0.0) >= 0.5),
+            "frame_errors": bool(stat_v.get("frame_errors", 0.0) >= 0.5),
+            "overrun": bool(stat_v.get("overrun", 0.0) >= 0.5),
+            "state_restore_failed": bool(stat_v.get("state_restore_failed", 0.0) >= 0.5),
+        }
+    c = decoder.counters
+    return {
+        "mass": mass,
+        "gradient": grad,
+        "status": status,
+        "rx": c.get("rx", 0),
+        "rejected": {k: c[k] for k in REJECT_KINDS if c.get(k, 0)},
+    }
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Rendering
+# ---------------------------------------------------------------------------------------------------------
+
+
+def slope_indicator(gradient_pct: float | None, width: int = 9) -> str:
+    """A one-line picture of the road: rising to the right uphill, falling downhill, flat within 0.5 %."""
+    if gradient_pct is None or not math.isfinite(gradient_pct):
+        return "?" * width
+    levels = "▁▂▃▄▅▆▇█"
+    # Full scale at 20 % (steep enough for any public road): levels rise across the width.
+    steep = min(abs(gradient_pct) / 20.0, 1.0)
+    if abs(gradient_pct) < 0.5:
+        return levels[0] * width
+    cells = [
+        levels[min(len(levels) - 1, round(steep * (len(levels) - 1) * i / (width - 1)))] for i in range(width)
+    ]
+    return "".join(cells if gradient_pct > 0 else reversed(cells))
+
+
+def _num(x: float | None, fmt: str) -> str:
+    return "—" if x is None else format(x, fmt)
+
+
+def render_text(state: dict[str, Any], channel: str = "") -> str:
+    """The terminal screen for one display state (plain text; the caller clears the screen)."""
+    m, g, s = state["mass"], state["gradient"], state["status"]
+    lines = [f"estimatord display  {channel}".rstrip(), ""]
+    if m["value"] is not None:
+        extra = "  restored, not yet confirmed" if m.get("restored") else ""
+        lines.append(
+            f"  MASS      {m['value']:7.0f} kg   ± {_num(m['std'], '.0f')} kg   [{m['state']}]{extra}"
+        )
+    else:
+        lines.append(f"  MASS          ----         [{m['state'].upper()}]")
+    if g["value"] is not None:
+        lines.append(
+            f"  GRADIENT  {g['value']:+7.1f} %    ± {_num(g['std'], '.1f')} %    [{g['state']}]"
+            f"   {slope_indicator(g['value'])}"
+        )
+    else:
+        lines.append(f"  GRADIENT      ----         [{g['state'].upper()}]")
+    lines.append("")
+    if s["state"] == "no data":
+        lines.append("  estimator: NO DATA (status frame missing)")
+    else:
+        reasons = ", ".join(s["reason_names"]) or "none (adapting)"
+        cond = s["cond_log10"]
+        lines.append(f"  estimator: {s['state']}   cond(M) 10^{_num(cond, '.2f')}")
+        lines.append(f"  paused by: {reasons}")
+        health = ("input_timeout", "frame_errors", "overrun", "state_restore_failed")
+        on = [k.replace("_", " ") for k in health if s[k]]
+        if on:
+            lines.append(f"  health:    {', '.join(on)}")
+    if state["rejected"]:
+        rej = ", ".join(f"{k} {v}" for k, v in state["rejected"].items())
+        lines.append(f"  WARNING: frames rejected: {rej}")
+    lines.append(f"  frames accepted: {state['rx']}")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# The receive loop
+# ---------------------------------------------------------------------------------------------------------
+
+
+def _json_default(x: Any) -> Any:
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return str(x)
+
+
+def _clean(x: Any) -> Any:
+    """NaN/inf -> None, recursively (JSON lines must be valid JSON)."""
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_clean(v) for v in x]
+    return x
+
+
+def run_display(
+    bus: can.BusABC,
+    decoder: OutputDecoder,
+    *,
+    mode: str = "screen",
+    interval_s: float = 0.1,
+    duration_s: float | None = None,
+    wait_s: float = 2.0,
+    frames: bool = False,
+    out: TextIO | None = None,
+    channel: str = "",
+    clock: Callable[[], float] = time.monotonic,
+) -> int:
+    """Receive and show until SIGINT/SIGTERM, ``duration_s``, or (``mode="once"``) one state.
+
+    ``mode``: ``screen`` (refreshing terminal text), ``json`` (one JSON line per ``interval_s``: the display
+    state with ``"t"``, monotonic seconds since start), ``once`` (after every output frame has arrived once,
+    or ``wait_s`` passed, one JSON line, then exit: 0 if all frames were received, 1 otherwise).
+    ``frames``: in ``json`` mode also one line per received frame (``"event": "frame"`` with its decoded
+    values, or ``"event": "rejected"`` with the reason).
+    """
+    stream = out if out is not None else sys.stdout
+    stop = [False]
+
+    def _stop(_sig: int, _frm: Any) -> None:
+        stop[0] = True
+
+    old = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(ValueError):  # not the main thread (tests): no handlers
+            old[sig] = signal.signal(sig, _stop)
+    start = clock()
+    next_show = start
+    deadline = None if duration_s is None else start + duration_s
+    tty = mode == "screen" and bool(getattr(stream, "isatty", lambda: False)())
+    roles = list(decoder.config.outputs)
+    try:
+        while not stop[0]:
+            now = clock()
+            if deadline is not None and now >= deadline:
+                break
+            timeout = max(0.0, min(next_show - now, 0.05))
+            msg = bus.recv(timeout=timeout)
+            now = clock()
+            if msg is not None:
+                before = {k: decoder.counters.get(k, 0) for k in REJECT_KINDS}
+                role = decoder.decode(msg, now=now)
+                if frames and mode == "json":
+                    if role is not None:
+                        vals = decoder.latest(role, now) or {}
+                        rec = {"event": "frame", "t": round(now - start, 4), "role": role, "values": vals}
+                        stream.write(json.dumps(_clean(rec)) + "\n")
+                    else:
+                        kinds = [k for k in REJECT_KINDS if decoder.counters.get(k, 0) > before[k]]
+                        if kinds:
+                            rec = {
+                                "event": "rejected",
+                                "t": round(now - start, 4),
+                                "id": msg.arbitration_id,
+                                "kinds": kinds,
+                            }
+                            stream.write(json.dumps(rec) + "\n")
+            if mode == "once":
+                got_all = all(decoder.latest(r, now) is not None for r in roles)
+                if got_all or now - start >= wait_s:
+                    state = display_state(decoder, now)
+                    stream.write(json.dumps(_clean(state), default=_json_default) + "\n")
+                    stream.flush()
+                    return 0 if got_all else 1
+                continue
+            if now >= next_show:
+                next_show += interval_s
+                if next_show < now:
+                    next_show = now + interval_s
+                state = display_state(decoder, now)
+                if mode == "json":
+                    state["t"] = round(now - start, 4)
+                    stream.write(json.dumps(_clean(state), default=_json_default) + "\n")
+                    stream.flush()
+                elif tty:
+                    stream.write("\x1b[H\x1b[2J" + render_text(state, channel) + "\n")
+                    stream.flush()
+                else:
+                    # Not a terminal (a pipe, a journal): a screen a second is plenty.
+                    next_show = max(next_show, now + 1.0)
+                    stream.write(render_text(state, channel) + "\n\n")
+                    stream.flush()
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+    return 0

@@ -1,0 +1,148 @@
+"""The display node without a bus: its state never shows an untrusted number; reasons, slope, rejects."""
+
+from __future__ import annotations
+
+import io
+import json
+import threading
+import time
+
+import can
+import pytest
+
+from estimatord.config import Config, load_config
+from estimatord.core.types import DaemonState, EstimateStatus, Reason
+from estimatord.display import display_state, reason_names, render_text, run_display, slope_indicator
+from estimatord.io.codec import OutputDecoder, OutputPacker
+
+
+@pytest.fixture(scope="module")
+def config() -> Config:
+    return load_config(None)
+
+
+def _feed(dec: OutputDecoder, msgs: list[can.Message | None], now: float) -> None:
+    for m in msgs:
+        assert m is not None
+        dec.decode(m, now=now)
+
+
+def test_valid_values_shown_then_no_data_after_timeout(config: Config) -> None:
+    pk, dec = OutputPacker(config), OutputDecoder(config)
+    _feed(
+        dec,
+        [
+            pk.pack_mass(2150.0, 12.0, EstimateStatus.VALID),
+            pk.pack_gradient(4.25, 0.3, EstimateStatus.HELD),
+            pk.pack_status(int(Reason.BRAKING | Reason.HOLD_OFF), 120.0, DaemonState.RUNNING),
+        ],
+        now=10.0,
+    )
+    s = display_state(dec, 10.05)
+    assert s["mass"] == {
+        "state": "valid",
+        "value": pytest.approx(2150.0),
+        "std": pytest.approx(12.0),
+        "restored": False,
+    }
+    assert s["gradient"]["state"] == "held" and s["gradient"]["value"] == pytest.approx(4.25)
+    assert s["status"]["reason_names"] == ["braking", "hold_off"]
+    assert s["status"]["state"] == "running"
+    assert s["status"]["cond_log10"] == pytest.approx(2.08, abs=0.03)
+    # The gradient frame (50 ms cycle) times out before the mass frame (100 ms); then both are "no data".
+    grad_timeout = config.messages[config.outputs["gradient"].message].timeout_s
+    mass_timeout = config.messages[config.outputs["mass"].message].timeout_s
+    assert grad_timeout < mass_timeout
+    s = display_state(dec, 10.0 + grad_timeout + 0.01)
+    assert s["gradient"] == {"state": "no data", "value": None, "std": None}
+    assert s["mass"]["value"] is not None
+    s = display_state(dec, 10.0 + mass_timeout + 0.01)
+    assert s["mass"]["value"] is None and s["mass"]["state"] == "no data"
+    assert s["status"] == {"state": "no data"}
+    assert "NO DATA" in render_text(s)
+
+
+@pytest.mark.parametrize("status", [EstimateStatus.INIT, EstimateStatus.INVALID, EstimateStatus.FAULT])
+def test_untrusted_status_shows_no_number(config: Config, status: EstimateStatus) -> None:
+    pk, dec = OutputPacker(config), OutputDecoder(config)
+    _feed(dec, [pk.pack_mass(2150.0, 12.0, status)], now=1.0)
+    s = display_state(dec, 1.01)
+    assert s["mass"]["value"] is None and s["mass"]["state"] == status.name.lower()
+    assert "2150" not in render_text(s)
+
+
+def test_nan_value_is_invalid_and_restored_flag_shown(config: Config) -> None:
+    pk, dec = OutputPacker(config), OutputDecoder(config)
+    _feed(dec, [pk.pack_gradient(float("nan"), 0.2, EstimateStatus.VALID)], now=1.0)
+    assert display_state(dec, 1.01)["gradient"] == {"state": "invalid", "value": None, "std": None}
+    _feed(dec, [pk.pack_mass(1980.0, 150.0, EstimateStatus.CONVERGING, restored=True)], now=1.0)
+    s = display_state(dec, 1.01)
+    assert s["mass"]["restored"] is True and s["mass"]["state"] == "converging"
+    assert "restored, not yet confirmed" in render_text(s)
+
+
+def test_bad_checksum_frame_is_rejected_and_flagged(config: Config) -> None:
+    pk, dec = OutputPacker(config), OutputDecoder(config)
+    _feed(dec, [pk.pack_mass(2000.0, 10.0, EstimateStatus.VALID)], now=1.0)
+    bad = pk.pack_mass(2500.0, 10.0, EstimateStatus.VALID)
+    assert bad is not None
+    data = bytearray(bad.data)
+    data[4] ^= 0x10  # flip a bit of the value: the E2E CRC no longer matches
+    bad.data = data
+    assert dec.decode(bad, now=1.05) is None
+    s = display_state(dec, 1.06)
+    assert s["rejected"] == {"bad_checksum": 1}
+    assert s["mass"]["value"] == pytest.approx(2000.0)  # the good frame, until its timeout
+    assert "frames rejected: bad_checksum 1" in render_text(s)
+
+
+def test_reason_names_and_slope() -> None:
+    assert reason_names(0) == []
+    assert reason_names(int(Reason.LOW_SPEED | Reason.WARMUP)) == ["low_speed", "warmup"]
+    assert reason_names(1 << 15) == ["bit15"]
+    up, down, flat = slope_indicator(8.0), slope_indicator(-8.0), slope_indicator(0.2)
+    assert up == down[::-1] and up[0] < up[-1]
+    assert len(set(flat)) == 1
+    assert slope_indicator(None) == "?" * 9
+
+
+def test_run_display_json_over_virtual_bus(config: Config) -> None:
+    """The receive loop: frames sent on a python-can virtual bus, JSON lines out, frame events included."""
+    chan = f"display-test-{time.monotonic_ns()}"
+    rx = can.Bus(interface="virtual", channel=chan)
+    tx = can.Bus(interface="virtual", channel=chan)
+    pk, dec = OutputPacker(config), OutputDecoder(config)
+    out = io.StringIO()
+    th = threading.Thread(
+        target=run_display,
+        args=(rx, dec),
+        kwargs={"mode": "json", "interval_s": 0.05, "duration_s": 1.2, "frames": True, "out": out},
+    )
+    th.start()
+    try:
+        for i in range(5):
+            for m in (
+                pk.pack_mass(2100.0 + i, 9.0, EstimateStatus.VALID),
+                pk.pack_gradient(-3.0, 0.2, EstimateStatus.VALID),
+                pk.pack_status(0, 30.0, DaemonState.RUNNING),
+            ):
+                assert m is not None
+                tx.send(m)
+            time.sleep(0.05)
+        bad = pk.pack_mass(1.0, 1.0, EstimateStatus.VALID)
+        assert bad is not None
+        bad.data = bytes(bad.data[:7]) + bytes([bad.data[7] ^ 0x01])
+        tx.send(bad)
+    finally:
+        th.join(timeout=10)
+        tx.shutdown()
+        rx.shutdown()
+    recs = [json.loads(line) for line in out.getvalue().splitlines()]
+    frames = [r for r in recs if r.get("event") == "frame" and r["role"] == "mass"]
+    assert [round(f["values"]["value"]) for f in frames] == [2100, 2101, 2102, 2103, 2104]
+    assert any(r.get("event") == "rejected" and "bad_checksum" in r["kinds"] for r in recs)
+    states = [r for r in recs if "mass" in r and "event" not in r]
+    assert any(s["mass"]["value"] == pytest.approx(2104.0) for s in states)
+    # Nothing was sent in the last ~0.6 s of the run: the final state is "no data", not the last number.
+    assert states[-1]["mass"]["state"] == "no data" and states[-1]["mass"]["value"] is None
+    assert states[-1]["rejected"] == {"bad_checksum": 1}

@@ -228,8 +228,9 @@ def crank_equivalent_torque(truth: dict[str, np.ndarray], vehicle: VehicleParams
                             plant: PlantParams) -> np.ndarray:
     """The crank torque that reproduces the true F_drive through the estimator's model.
 
-    T_eq = (F_drive + m_eq(g)·dv/dt)·r / (η·i_g·i_f) with g the reported gear; with the converter locked and
-    no shift it equals the engine's actual torque. NaN where no forward gear is engaged.
+    T_eq = (F_drive + m_eq(g)·dv/dt)·r / (η·i_g·i_f) with g the reported gear (·η instead of /η on overrun,
+    where the wheels drive the engine); with the converter locked and no shift it equals the engine's actual
+    torque (up to the overrun inertia term). NaN where no forward gear is engaged.
     """
     gears = np.asarray(truth["gear"], dtype=int)
     ratios = np.asarray(vehicle.gear_ratios)
@@ -237,8 +238,9 @@ def crank_equivalent_torque(truth: dict[str, np.ndarray], vehicle: VehicleParams
     ok = (gears >= 1) & (gears <= len(ratios))
     gi = np.clip(gears, 1, len(ratios)) - 1
     i = ratios[gi] * vehicle.final_drive_ratio
-    t_eq = (truth["f_drive_n"] + meq[gi] * truth["accel_mps2"]) * vehicle.wheel_radius_m / (
-        vehicle.driveline_efficiency * i)
+    eta = vehicle.driveline_efficiency
+    wheel = truth["f_drive_n"] + meq[gi] * truth["accel_mps2"]  # = η·i·T/r driving, i·T/(η·r) on overrun
+    t_eq = np.where(wheel >= 0.0, wheel / eta, wheel * eta) * vehicle.wheel_radius_m / i
     return np.where(ok, t_eq, np.nan)
 
 

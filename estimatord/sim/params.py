@@ -113,7 +113,7 @@ class PlantParams:
     brake_time_constant_s: float = 0.08  # hydraulic pressure build-up
     brake_fade_per_kelvin: float = 0.0008  # relative gain loss per K above the fade onset
     brake_fade_onset_c: float = 250.0
-    brake_heat_capacity_j_per_k: float = 3.0e4  # four discs
+    brake_heat_capacity_j_per_k: float = 1.5e4  # discs that take the heat (mostly the front pair)
     brake_cooling_time_s: float = 180.0
     ambient_c: float = 20.0
 

@@ -20,7 +20,8 @@ m·g·C_mu·cos θ form of eq. 4b, see the reading notes.) Behind F_drive:
   the engine turns with the turbine; then J_e is rigidly coupled;
 * **gearbox**: up/down shift schedule in speed and (filtered) throttle, with hysteresis; a shift blends the
   ratio kinematically over 0.3-0.6 s, interrupts the output torque (a dip) and releases the lock-up;
-* **driveline**: F_drive = η·i·dip·(T_x − J·α_t)/r − J_w·(dv/dt)/r², α_t = (i·dv/dt + (di/dt)·v)/r, with
+* **driveline**: F_drive = η·i·dip·(T_x − J·α_t)/r − J_w·(dv/dt)/r², α_t = (i·dv/dt + (di/dt)·v)/r (1/η
+  instead of η on overrun, T_x < 0), with
   T_x = TR·T_p + T_clutch and J = J_t (converter open), or T_x = T_e and J = J_e + J_t (locked). With the
   converter locked and no shift this is F_drive = η·i·T_e/r − m_eq(g)·dv/dt
   (:func:`estimatord.sim.params.equivalent_mass_per_gear`);
@@ -58,7 +59,7 @@ from estimatord.sim.trace import SpeedTrace
  P_DN_DUR, P_SHIFT_SPREAD, P_UP_DIP, P_DN_DIP, P_INTERV, P_THR_SCHED_TAU, P_CORNER_STIFF, P_TAU_B,
  P_FADE_K, P_FADE_ONSET, P_FADE_ON, P_HEAT_C, P_COOL_TAU, P_AMB, P_PITCH_K, P_PITCH_W, P_PITCH_Z, P_KP, P_KI,
  P_PREVIEW_N, P_GRADE_FF, P_TAU_THR, P_BRK_ON, P_BRK_OFF, P_HOLD_P, P_MAX_P,
- V_M_NOM, V_AERO, V_CVF, V_R, V_ETA, V_FINAL, V_GAIN, N_P) = range(52)
+ V_M_NOM, V_AERO, V_CVF, V_R, V_ETA, V_FINAL, V_GAIN, P_COAST, P_V0, N_P) = range(54)
 
 # Output (truth) columns of the kernel.
 OUT_COLUMNS: tuple[str, ...] = (
@@ -67,13 +68,13 @@ OUT_COLUMNS: tuple[str, ...] = (
     "engine_speed_rpm", "turbine_speed_rpm", "engine_torque_nm", "engine_torque_pre_nm", "turbine_torque_nm",
     "gear", "shift_active", "lockup_state", "brake_pressure_bar", "brake_pressure_cmd_bar", "brake_switch",
     "brake_gain_n_per_bar", "throttle", "pitch_rad", "curvature_1pm", "overall_ratio", "brake_temp_c",
-    "v_ref_mps", "brake_event", "shift_phase", "gear_to",
+    "v_ref_mps", "brake_event", "shift_phase", "gear_to", "pump_torque_nm",
 )
 OI: dict[str, int] = {name: i for i, name in enumerate(OUT_COLUMNS)}
 (O_T, O_X, O_V, O_A, O_GRADE, O_THETA, O_CMU, O_MASS, O_FDRIVE, O_FBRAKE, O_FROLL, O_FAERO, O_FVISC,
  O_FGRADE, O_FCORNER, O_RPM_E, O_RPM_T, O_TE, O_TE_PRE, O_TT, O_GEAR, O_SHIFT, O_LOCKUP, O_P, O_PCMD,
  O_BRAKE_SW, O_GAIN, O_THR, O_PITCH, O_CURV, O_RATIO, O_TBRAKE, O_VREF, O_BRAKE_EV, O_SHIFT_TAU,
- O_GEAR_TO) = range(len(OUT_COLUMNS))
+ O_GEAR_TO, O_TP) = range(len(OUT_COLUMNS))
 
 RAD_S_TO_RPM = 30.0 / math.pi
 
@@ -94,7 +95,7 @@ def _kernel(dt: float, n_out: int, substeps: int, v_ref: np.ndarray, a_ref: np.n
             tc_c: np.ndarray, tc_tr: np.ndarray, up_light: np.ndarray, up_full: np.ndarray,
             dn_light: np.ndarray, dn_full: np.ndarray, p: np.ndarray,
             brake_factor: np.ndarray, shift_factor: np.ndarray) -> np.ndarray:  # pragma: no cover (jitted)
-    out = np.zeros((n_out, 36))
+    out = np.zeros((n_out, 37))
     h = dt / substeps
     ng = gr.shape[0]
     r = p[V_R]
@@ -106,7 +107,8 @@ def _kernel(dt: float, n_out: int, substeps: int, v_ref: np.ndarray, a_ref: np.n
     two_pi = 2.0 * math.pi
     # --- state ---
     x = 0.0
-    v = 0.0
+    v = p[P_V0]
+    coast = p[P_COAST] > 0.5  # test mode: no driver, gearbox in neutral (a coast-down)
     mass = mass_target[0]
     we = p[P_IDLE_RPM] / RAD_S_TO_RPM
     te = 0.0
@@ -165,7 +167,10 @@ def _kernel(dt: float, n_out: int, substeps: int, v_ref: np.ndarray, a_ref: np.n
         f_req = (m_nom * a_cmd + p[V_AERO] * v * v + p[V_CVF] * v
                  + np.interp(x, surf_x, surf_cmu) * m_nom * G * math.cos(theta_d)
                  + p[P_GRADE_FF] * m_nom * G * math.sin(theta_d))
-        if vr < 0.02:
+        if coast:
+            thr_cmd = 0.0
+            pcmd = 0.0
+        elif vr < 0.02:
             # the trace says stand still: foot firmly on the brake (enough to hold on the hill too)
             braking = True
             thr_cmd = 0.0
@@ -197,7 +202,7 @@ def _kernel(dt: float, n_out: int, substeps: int, v_ref: np.ndarray, a_ref: np.n
             gain_event = p[V_GAIN] * brake_factor[n_brake % nbf]
         thr_sched += (thr - thr_sched) * _lag(dt, p[P_THR_SCHED_TAU])
         # ---------------- gearbox schedule ----------------
-        if not shifting and t - t_last_shift > p[P_MIN_SHIFT_DT]:
+        if not coast and not shifting and t - t_last_shift > p[P_MIN_SHIFT_DT]:
             start = False
             if gear < ng:
                 vup = up_light[gear - 1] + thr_sched * (up_full[gear - 1] - up_light[gear - 1])
@@ -270,7 +275,6 @@ def _kernel(dt: float, n_out: int, substeps: int, v_ref: np.ndarray, a_ref: np.n
                 dip = 1.0
             i = ig * final
             wt = i * v / r
-            c_out = eta * i * dip
             tp = 0.0
             tcl = 0.0
             tr = 1.0
@@ -291,6 +295,10 @@ def _kernel(dt: float, n_out: int, substeps: int, v_ref: np.ndarray, a_ref: np.n
                     tcl = lu_cap * min(max((we - wt) / p[P_LU_BAND], -1.0), 1.0)
                 tx = tr * tp + tcl
                 jj = jt
+            # Driveline losses oppose the power flow: η driving, 1/η on overrun (as the estimator's model).
+            c_out = eta * i * dip if tx >= 0.0 else i * dip / eta
+            if coast:
+                c_out = 0.0  # neutral: the wheels carry only their own inertia
             # road
             grade = np.interp(x, grade_x, grade_pct)
             theta = math.atan(grade / 100.0)
@@ -349,6 +357,8 @@ def _kernel(dt: float, n_out: int, substeps: int, v_ref: np.ndarray, a_ref: np.n
                 o[O_TE_PRE] = te_pre
                 o[O_TT] = tx
                 o[O_GEAR] = sh_from if (shifting and sh_tau < 0.5) else (sh_to if shifting else gear)
+                if coast:
+                    o[O_GEAR] = 0.0
                 o[O_SHIFT] = 1.0 if shifting else 0.0
                 o[O_LOCKUP] = lu_state
                 o[O_P] = pb
@@ -364,6 +374,7 @@ def _kernel(dt: float, n_out: int, substeps: int, v_ref: np.ndarray, a_ref: np.n
                 o[O_BRAKE_EV] = n_brake
                 o[O_SHIFT_TAU] = sh_tau if shifting else -1.0
                 o[O_GEAR_TO] = sh_to if shifting else gear
+                o[O_TP] = tp if lu_state != 2 else math.nan
             # --- advance ---
             v_new = max(v + a * h, 0.0)
             x += 0.5 * (v + v_new) * h
@@ -470,16 +481,20 @@ def pack_params(vehicle: VehicleParams, plant: PlantParams, dt: float, fade: boo
 
 
 def simulate_plant(vehicle: VehicleParams, plant: PlantParams, road: Road, trace: SpeedTrace,
-                   mass_kg: np.ndarray, events: PlantEvents) -> dict[str, np.ndarray]:
+                   mass_kg: np.ndarray, events: PlantEvents, v0_mps: float = 0.0,
+                   coast: bool = False) -> dict[str, np.ndarray]:
     """Run the plant over the whole trace; returns the truth columns (:data:`OUT_COLUMNS`) as arrays.
 
     ``mass_kg`` is the target mass per output sample; the plant adopts a new value only at standstill.
+    ``coast`` (with an initial speed ``v0_mps``) is a coast-down: no driver, gearbox in neutral.
     """
     n = trace.n
     if mass_kg.shape != (n,):
         raise ValueError("mass_kg must have one value per trace sample")
     dt = trace.dt_s
     pv = pack_params(vehicle, plant, dt, events.brake_fade)
+    pv[P_COAST] = 1.0 if coast else 0.0
+    pv[P_V0] = v0_mps
     up_l, up_f, dn_l, dn_f = plant.shift_speeds_mps(vehicle)
     with np.errstate(divide="ignore"):
         tc_c = 1.0 / np.asarray(plant.tc_capacity_k, dtype=float) ** 2

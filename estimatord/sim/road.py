@@ -126,11 +126,13 @@ class RoadBuilder:
     def surface(self, name: str, transition: float = 5.0) -> None:
         """Change to the named surface from the current distance on (over ``transition`` metres)."""
         surf = SURFACES[name]
+        if surf == self._surf[-1]:
+            return  # already on it
         self._sx.append(self.x)
         self._surf.append(self._surf[-1])
         self._sx.append(self.x + transition)
         self._surf.append(surf)
-        self._names.append((self.x, name))
+        self._names.append((float(self.x), name))
 
     def curve(self, radius_m: float, angle_deg: float, transition: float = 10.0, left: bool = True) -> None:
         """A curve of constant radius turning through ``angle_deg``, with clothoid-like linear transitions."""

@@ -84,7 +84,8 @@ def frame_schedules(layout: list[MessageLayout], duration_s: float, errors: Erro
         jit01 = rng.uniform(0.0, 1.0, n)
         lost01 = rng.uniform(0.0, 1.0, n)
         phase = phase01 * msg.cycle_s if errors.can_timing else 0.0
-        t = phase + msg.cycle_s * np.arange(n) + errors.can_jitter_s * jit01
+        # Microsecond timestamps, as the log formats store them, so that a log read back gives the same table.
+        t = np.round(phase + msg.cycle_s * np.arange(n) + errors.can_jitter_s * jit01, 6)
         keep = t < duration_s
         lost = (lost01 < errors.lost_frame_prob)[keep]
         out.append(FrameSchedule(msg.name, msg.cycle_s, msg.channels, t[keep], lost))
@@ -142,20 +143,25 @@ def iter_frames(values: np.ndarray, schedules: list[FrameSchedule], dt: float,
         yield msg
 
 
-def write_traffic(path: str | Path, values: np.ndarray, schedules: list[FrameSchedule], dt: float,
-                  config: Config, channel: str = "can0") -> int:
-    """Write the traffic through python-can's writer for the file's suffix (.log candump, .asc, .blf, ...).
-
-    Returns the number of frames written.
+def write_traffic(paths: str | Path | list[str | Path], values: np.ndarray, schedules: list[FrameSchedule],
+                  dt: float, config: Config, channel: str = "can0") -> int:
+    """Write the traffic through python-can's writers, chosen by each file's suffix (.log candump, .asc,
+    .blf, ...), encoding every frame once for all of them. Returns the number of frames written (per file).
     """
     import can
 
+    targets = [paths] if isinstance(paths, (str, Path)) else list(paths)
+    writers = [can.Logger(str(p)) for p in targets]
     count = 0
-    with can.Logger(str(path)) as writer:
+    try:
         for msg in iter_frames(values, schedules, dt, config):
             msg.channel = channel
-            writer.on_message_received(msg)
+            for w in writers:
+                w.on_message_received(msg)
             count += 1
+    finally:
+        for w in writers:
+            w.stop()
     return count
 
 

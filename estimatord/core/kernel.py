@@ -22,7 +22,7 @@ from numba import njit
 
 from . import layout as L
 from .baselines import kf_step, rls_multi_std_p2, rls_multi_step, rls_std_p2, rls_step
-from .model import brake_force, gear_equivalent_mass, grade_pct_from_p1, net_force, powertrain_force
+from .model import brake_force, gear_equivalent_mass, grade_pct_from_p1, net_force, powertrain_force, solve3
 from .output import (
     ST_CONVERGING,
     ST_FAULT,
@@ -121,6 +121,21 @@ def restore(st: np.ndarray, pr: np.ndarray, mass: float, std: float) -> None:
 @njit(cache=True)
 def _clamp(x: float, lo: float, hi: float) -> float:
     return min(max(x, lo), hi)
+
+
+@njit(cache=True)
+def _ls_distance_p2(m: np.ndarray, n: np.ndarray, th: np.ndarray, three: bool) -> float:
+    """Second component of M⁻¹(MΘ - N) (= Θ - Θ_LS); inf where M is singular."""
+    e0 = m[0] * th[0] + m[1] * th[1] + m[2] * th[2] - n[0]
+    e1 = m[3] * th[0] + m[4] * th[1] + m[5] * th[2] - n[1]
+    if three:
+        e2 = m[6] * th[0] + m[7] * th[1] + m[8] * th[2] - n[2]
+        _d0, d1, _d2 = solve3(m, e0, e1, e2)
+        return d1 if math.isfinite(d1) else math.inf
+    det = m[0] * m[4] - m[1] * m[3]
+    if not (abs(det) > 1e-300):
+        return math.inf
+    return (m[0] * e1 - m[3] * e0) / det
 
 
 @njit(cache=True)
@@ -248,14 +263,7 @@ def step(st: np.ndarray, pr: np.ndarray, x: np.ndarray, out: np.ndarray, work: n
             st[L.S_MEM_OK] *= aff
     mem_tot = st[L.S_MEM_OK] + st[L.S_MEM_PAUSED]
     washed = mem_tot > 0.0 and st[L.S_MEM_PAUSED] <= pr[L.P_MAX_CONTAM] * mem_tot
-    ok = reasons == 0 and regress
-    # The III-A output filter samples the coupled PEA, and without the accelerometer every other mass
-    # estimator takes its gradient from it: both wait until the rejected data have washed out.
     series = pr[L.P_SERIES] > 0.5
-    needs_wash = (method == L.M_PEA and not series) or not fused
-    if ok and needs_wash and not washed:
-        ok = False
-        reasons |= L.BIT_HOLD_OFF
 
     # ---- coupled PEA (eq. 9-11): observer error term, parameter error terms, projection
     th = st[L.S_TH : L.S_TH + 3]
@@ -268,6 +276,19 @@ def step(st: np.ndarray, pr: np.ndarray, x: np.ndarray, out: np.ndarray, work: n
         th[0] = _clamp(th[0], pr[L.P_P1_MIN], pr[L.P_P1_MAX])
         th[1] = _clamp(th[1], pr[L.P_P2_MIN], pr[L.P_P2_MAX])
         th[2] = _clamp(th[2], -1.0, 1.0)
+    # Has the PEA caught up with its own regressor? MΘ̂ - N = M(Θ̂ - Θ_LS) (eq. 16), so M⁻¹(MΘ̂ - N) is
+    # the distance to the regressor's least-squares solution, in parameter units.
+    dp2 = _ls_distance_p2(mm, nn, th, bias_on > 0.5)
+    converged = abs(dp2) <= pr[L.P_CONV_FRAC] * th[1]
+    ok = reasons == 0 and regress
+    # The III-A output filter samples the coupled PEA, and without the accelerometer every other mass
+    # estimator takes its gradient from it: both wait until the rejected data have washed out of its
+    # regressor and the PEA has converged on what remains.
+    needs_wash = (method == L.M_PEA and not series) or not fused
+    if ok and needs_wash and not (washed and converged):
+        ok = False
+        reasons |= L.BIT_HOLD_OFF
+
     # observer (eq. 10), exact step for the held right-hand side
     acc_hat = -th[0] + u_raw * th[1]
     lg = pr[L.P_L]

@@ -128,6 +128,7 @@ P_AFF_SM: Final = _np()  # series mass forgetting
 P_K_MASS_DECORR: Final = _np()  # decorrelation rate of the mass source (1/s) for the output filter
 P_SGAMMA: Final = _np()
 P_SFW: Final = _np()  # series force-row weight (fused)
+P_CONV_FRAC: Final = _np()  # III-A: PEA converged on its regressor when |Δp2| <= this · p2
 P_MAX_CONTAM: Final = _np()  # III-A: largest share of rejected data in M_N when the output filter adapts
 # baselines
 P_ALAM_RLS: Final = _np()

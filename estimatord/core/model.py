@@ -164,7 +164,7 @@ def solve3(a: np.ndarray, r0: float, r1: float, r2: float) -> tuple[float, float
         return math.nan, math.nan, math.nan
     x0 = (r0 * c00 + a[1] * (r2 * a[5] - r1 * a[8]) + a[2] * (r1 * a[7] - r2 * a[4])) / det
     x1 = (a[0] * (r1 * a[8] - r2 * a[5]) + r0 * c01 + a[2] * (r2 * a[3] - r1 * a[6])) / det
-    x2 = (a[0] * (r2 * a[4] - r1 * a[7]) + a[1] * (r0 * a[6] - r2 * a[3]) + r0 * c02) / det
+    x2 = (a[0] * (r2 * a[4] - r1 * a[7]) + a[1] * (r1 * a[6] - r2 * a[3]) + r0 * c02) / det
     return x0, x1, x2
 
 
@@ -360,6 +360,7 @@ def pack_params(
     pr[L.P_HYST] = sup.hysteresis_fraction
     pr[L.P_HOLD_OFF] = sup.hold_off_s
     pr[L.P_MAX_CONTAM] = sup.max_rejected_share
+    pr[L.P_CONV_FRAC] = sup.max_pea_lag_fraction
     pr[L.P_Q_MASS] = out.mass_process_noise_kg2_per_s
     pr[L.P_R_MASS] = out.mass_measurement_noise_kg2
     pr[L.P_Q_GRAD] = out.gradient_process_noise_pct2_per_s

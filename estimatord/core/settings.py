@@ -17,16 +17,19 @@ from dataclasses import dataclass
 class EstimatorSettings:
     method: str = "pea"  # one of types.ESTIMATORS
     rate_hz: float = 100.0  # fixed rate of the discretised filters (the daemon's tick)
-    # k of eq. 12: the input filters. Short, because the gradient path lags by about k (paper notes: a second
-    # of lag costs tenths of a percent of grade); long enough to keep speed quantisation out of κ = (v-v_f)/k.
-    filter_time_constant_s: float = 0.3
-    # k_FF of eq. 11b/11c/20 for the coupled PEA (III-A): a memory of 1/k_FF = 2 s, so the gradient can be
+    # k of eq. 12: the input filters. Short, because the gradient path lags by about k + 1/(its forgetting)
+    # (paper notes: a second of lag costs tenths of a percent of grade); long enough to keep speed
+    # quantisation and noise out of κ = (v - v_f)/k (noise gain 1/k).
+    filter_time_constant_s: float = 0.2
+    # k_FF of eq. 11b/11c/20 for the coupled PEA (III-A): a memory of 1/k_FF = 1 s, so that the gradient is
     # tracked; the mass is smoothed by the supervised output filter behind it.
-    forgetting_per_s: float = 0.5
+    forgetting_per_s: float = 1.0
     scale_accel_mps2: float = 1.0  # eq. 24: F_ref = mass_kg * this; both scaled parameters are then O(1)
     use_fusion: bool = True  # accelerometer rows, eq. 17-20
     accel_weight: float = 1.0  # weight of the accelerometer rows relative to the force row (eq. 19)
-    estimate_accel_bias: bool = False  # third parameter β: a_x = dv/dt + g sin θ + β (3x3 M)
+    # Third parameter β: a_x = dv/dt + g sin θ + β (3x3 M); needs fusion and varying drive force. Off by
+    # default: events the supervisor rejects (braking, slip) leak into β through the coupled regressor.
+    estimate_accel_bias: bool = False
     gamma_s: float = 50.0  # Γ diagonal (scaled gradient parameter)
     gamma_b: float = 50.0  # Γ diagonal (scaled inverse-mass parameter)
     gamma_bias: float = 5.0  # Γ entry of the accelerometer bias (slow)
@@ -40,7 +43,7 @@ class EstimatorSettings:
     finite_time_epsilon: float = 1e-3  # regularisation ε of the finite-time term: e/(‖e‖+ε), units of M·Θ
     warmup_s: float = 2.0  # filters settle (≈ 6k) before the regressor takes data, after start or a gap
     # In-series structure (III-B): two single-parameter PEAs.
-    series_gradient_forgetting_per_s: float = 1.0  # gradient estimator: fast memory (tracks the road)
+    series_gradient_forgetting_per_s: float = 4.0  # gradient estimator: fast memory (tracks the road)
     series_mass_forgetting_per_s: float = 0.02  # mass estimator: 50 s of *accepted* data
     series_gamma: float = 50.0
     # Weight of the fixed-mass force row in the gradient estimator when the accelerometer rows are present.
@@ -85,13 +88,16 @@ class SupervisorSettings:
     enable_not_in_gear: bool = True
     hysteresis_fraction: float = 0.1  # relative band around each threshold
     # After each criterion clears. Longer than the input filters plus the coupled regressor's memory
-    # (≈ 3k + 1/k_FF ≈ 3 s), so that data seen through the filters during the event has washed out.
+    # (≈ 3k + 2/k_FF ≈ 3 s), so that data seen through the filters during the event has washed out.
     hold_off_s: float = 3.0
     # III-A: the PEA adapts continuously, so its regressor still remembers a rejected event after the
     # criterion clears, weighted by its leverage (a braking row has |F_net| several times a cruising one).
     # The output filter resumes only once the share of wrong data (braking, slip, shift, ABS/ESC, ...) in
     # the mass information of M_N (Σ u_f², forgotten like M_N) is below this.
     max_rejected_share: float = 0.02
+    # ... and once the PEA has caught up with its regressor: |M⁻¹(MΘ̂ - N)| (eq. 16, the distance to the
+    # regressor's least-squares solution) below this fraction of the inverse mass.
+    max_pea_lag_fraction: float = 0.005
 
 
 @dataclass(frozen=True)

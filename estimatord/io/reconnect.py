@@ -23,6 +23,8 @@ import asyncio
 import contextlib
 import enum
 import errno
+import socket
+import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -38,7 +40,13 @@ _LINK_ERRNOS = frozenset(
 )
 
 # linux/can/error.h
+CAN_EFF_FLAG = 0x80000000
+CAN_RTR_FLAG = 0x40000000
 CAN_ERR_FLAG = 0x20000000
+CAN_EFF_MASK = 0x1FFFFFFF
+CAN_SFF_MASK = 0x000007FF
+#: struct can_frame (linux/can.h): id, dlc, 3 pad bytes, 8 data bytes.
+_FRAME = struct.Struct("=IB3x8s")
 CAN_ERR_BUSOFF = 0x00000040
 CAN_ERR_RESTARTED = 0x00000100
 IFF_UP = 0x1
@@ -150,6 +158,7 @@ class ManagedBus:
         self._fd: int | None = None
         self._notifier: can.Notifier | None = None
         self._ifindex: int | None = None
+        self._raw: socket.socket | None = None
         self._stopped = False
         self.up_event = asyncio.Event()
         self.last_rx_monotonic: float = 0.0
@@ -162,7 +171,11 @@ class ManagedBus:
             self.counters.tx_dropped += 1
             return False
         try:
-            bus.send(msg, timeout=0)
+            if self._raw is not None and not msg.is_fd:
+                ident = msg.arbitration_id | (CAN_EFF_FLAG if msg.is_extended_id else 0)
+                self._raw.send(_FRAME.pack(ident, msg.dlc, bytes(msg.data)))
+            else:
+                bus.send(msg, timeout=0)
         except (can.CanError, OSError, ValueError) as exc:
             self.counters.tx_dropped += 1
             code = _errno_of(exc)
@@ -238,8 +251,20 @@ class ManagedBus:
         fd = -1
         with contextlib.suppress(NotImplementedError, AttributeError, OSError):
             fd = bus.fileno()
+        raw = getattr(bus, "socket", None)
+        if (
+            self.interface == "socketcan"
+            and isinstance(raw, socket.socket)
+            and raw.fileno() == fd
+            and bus.protocol != can.CanProtocol.CAN_FD
+        ):
+            # Classic CAN on socketcan: read and write struct can_frame on python-can's own socket (its kernel
+            # filters are set on it). python-can's recv() costs a select() and a recvmsg() with ancillary
+            # data per frame: ten times the cost of one recv() inside user-mode Linux, three times natively.
+            raw.setblocking(False)
+            self._raw = raw
         if fd >= 0:
-            loop.add_reader(fd, self._drain)
+            loop.add_reader(fd, self._drain_raw if self._raw is not None else self._drain)
             self._fd = fd
         else:
             self._notifier = can.Notifier(bus, [_Listener(self)], timeout=0.1, loop=loop)
@@ -251,6 +276,7 @@ class ManagedBus:
             with contextlib.suppress(Exception):
                 loop.remove_reader(self._fd)
         self._fd = None
+        self._raw = None
         if self._notifier is not None:
             with contextlib.suppress(Exception):
                 self._notifier.stop(timeout=0.5)
@@ -289,6 +315,36 @@ class ManagedBus:
                     return
                 self._deliver(msg)
         except (can.CanError, OSError, ValueError) as exc:
+            self._on_rx_error(exc)
+
+    def _drain_raw(self) -> None:
+        sock = self._raw
+        if sock is None:
+            return
+        channel = self.channel
+        try:
+            for _ in range(256):
+                try:
+                    data = sock.recv(16)
+                except BlockingIOError:
+                    return
+                if len(data) != 16:
+                    continue  # CAN FD frame on a classic socket cannot happen; ignore anything else
+                ident, dlc, payload = _FRAME.unpack(data)
+                wide = ident & (CAN_EFF_FLAG | CAN_ERR_FLAG)  # error frames carry their class in 29 bits
+                msg = can.Message(
+                    timestamp=time.time(),
+                    arbitration_id=ident & (CAN_EFF_MASK if wide else CAN_SFF_MASK),
+                    is_extended_id=bool(ident & CAN_EFF_FLAG),
+                    is_remote_frame=bool(ident & CAN_RTR_FLAG),
+                    is_error_frame=bool(ident & CAN_ERR_FLAG),
+                    dlc=dlc,
+                    data=payload[: min(dlc, 8)],
+                    channel=channel,
+                    check=False,
+                )
+                self._deliver(msg)
+        except OSError as exc:
             self._on_rx_error(exc)
 
     def _deliver(self, msg: can.Message) -> None:

@@ -1,0 +1,82 @@
+"""The jitted single step, the jitted batch kernel and the plain-Python reference (tests/reference_impl.py)
+give the same numbers (1e-9 relative), for every estimator and structure, on data that exercises the
+supervisor (braking, low force), the fusion rows, gaps (NaN) and a restore."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from core_plant import REF_VEHICLE, a_braking, availability, simulate
+from reference_impl import make_reference
+
+from estimatord.core.estimator import Estimator
+from estimatord.core.settings import EstimatorSettings, OutputSettings, SupervisorSettings
+from estimatord.core.types import ESTIMATORS, IN_AX, IN_BRAKE_PRESSURE, IN_V
+
+AVAIL = availability("v_mps", "drive_force_n", "ax_mps2", "brake_pressure_bar")
+
+
+@pytest.fixture(scope="module")
+def signals() -> np.ndarray:
+    r = simulate(1700.0, 3.0, duration_s=40.0, a_exc=a_braking, coast_force_n=-300.0)
+    sig = r.signals.copy()
+    sig[:, IN_BRAKE_PRESSURE] *= 1.3  # a brake-force error the supervisor has to deal with
+    sig[1500:1520, IN_V] = np.nan  # a gap: hold, re-initialise, warm up again
+    sig[2500:2600, IN_AX] = np.nan  # accelerometer missing for a second
+    return sig
+
+
+def _close(a: np.ndarray, b: np.ndarray) -> None:
+    scale = np.maximum(np.abs(a), np.abs(b))
+    err = np.abs(a - b) / np.maximum(scale, 1e-300)
+    err[scale < 1e-12] = 0.0
+    assert float(err.max()) <= 1e-9, (
+        f"max relative difference {err.max():.3e} at {np.unravel_index(err.argmax(), err.shape)}"
+    )
+
+
+CASES = [(m, "output-filter", True, False) for m in ESTIMATORS] + [
+    ("pea", "in-series", True, False),
+    ("pea", "output-filter", False, False),
+    ("pea-series", "in-series", False, False),
+    ("pea", "output-filter", True, True),
+    ("kf", "output-filter", True, False),
+]
+
+
+@pytest.mark.parametrize(("method", "structure", "fusion", "bias"), CASES)
+def test_step_batch_reference_agree(
+    signals: np.ndarray, method: str, structure: str, fusion: bool, bias: bool
+) -> None:
+    est = EstimatorSettings(method=method, use_fusion=fusion, estimate_accel_bias=bias)
+    sup = SupervisorSettings()
+    out = OutputSettings(structure=structure)
+    stepper = Estimator(REF_VEHICLE, est, sup, out, AVAIL)
+    batch = Estimator(REF_VEHICLE, est, sup, out, AVAIL)
+    ref = make_reference(REF_VEHICLE, est, sup, out, list(AVAIL))
+    for e in (stepper, batch):
+        e.restore(1900.0, 80.0)
+    ref.restore(1900.0, 80.0)
+    rows_step = np.array([stepper.step(x).copy() for x in signals])
+    half = len(signals) // 2
+    rows_batch = np.vstack([batch.run(signals[:half]), batch.run(signals[half:])])  # resumable
+    rows_ref = np.array([ref.step([float(v) for v in x]) for x in signals])
+    assert np.array_equal(rows_step, rows_batch), "step and batch must be bit-identical (same kernel)"
+    _close(rows_step, rows_ref)
+    # The run did something: the supervisor paused and resumed, and the mass moved off the restored value.
+    reasons = rows_step[:, 6].astype(int)
+    assert (reasons == 0).any() and (reasons != 0).any()
+    assert not math.isclose(rows_step[-1, 0], 1900.0, abs_tol=1.0)
+
+
+def test_unsupervised_also_agrees(signals: np.ndarray) -> None:
+    off = SupervisorSettings(
+        **{f.name: False for f in dataclasses.fields(SupervisorSettings) if f.name.startswith("enable_")}
+    )
+    est = EstimatorSettings(method="rls", supervise_baselines=False)
+    e = Estimator(REF_VEHICLE, est, off, OutputSettings(), AVAIL)
+    ref = make_reference(REF_VEHICLE, est, off, OutputSettings(), list(AVAIL))
+    _close(e.run(signals), np.array([ref.step([float(v) for v in x]) for x in signals]))

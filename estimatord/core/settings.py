@@ -53,7 +53,7 @@ class EstimatorSettings:
     series_force_row_weight: float = 0.2
     # Baselines (appendix B, C; Vahidi et al.). Rates are per second (λ of eq. 35).
     rls_forgetting_per_s: float = 0.02  # single-parameter RLS for 1/m (eq. 34-36)
-    rls_multi_forgetting_grade_per_s: float = 1.0  # vector forgetting: fast for grade
+    rls_multi_forgetting_grade_per_s: float = 0.3  # vector forgetting: faster for grade (memory ≈ 3 s)
     rls_multi_forgetting_mass_per_s: float = 0.02  # ... slow for mass
     # Appendix C / Table III, continuous-time intensities in the scaled states [v, F_ref/m]:
     kf_q_speed: float = 0.01  # Q for speed, (m/s²)²·s (Table III systematic noise, first entry)

@@ -267,6 +267,8 @@ def pack_params(
     if len(vehicle.gear_ratios) > L.MAX_GEARS:
         raise ValueError(f"vehicle.gear_ratios: at most {L.MAX_GEARS} gears")
     avail = np.asarray(available, dtype=bool)
+    if avail.shape != (N_INPUTS,):
+        raise ValueError(f"available: expected {N_INPUTS} flags, got shape {avail.shape}")
     pr = np.zeros(L.N_PARAMS)
     h = 1.0 / est.rate_hz
     pr[L.P_DT] = h
@@ -369,8 +371,6 @@ def pack_params(
     pr[L.P_VALID_STD] = out.valid_mass_std_kg
     pr[L.P_WIDEN_STD] = out.restored_std_widen_kg
     pr[L.P_VALID_GSTD] = out.valid_gradient_std_pct
-    if avail.shape != (N_INPUTS,):
-        raise ValueError(f"available: expected {N_INPUTS} flags, got shape {avail.shape}")
     for i in range(N_INPUTS):
         pr[L.P_AVAIL + i] = 1.0 if avail[i] else 0.0
     return pr

@@ -253,7 +253,8 @@ def true_specific_force(truth: dict[str, np.ndarray], pitch: bool) -> np.ndarray
 def report(truth: dict[str, np.ndarray], vehicle: VehicleParams, plant: PlantParams, road: Road,
            errors: ErrorModel, rng: np.random.Generator, dt: float,
            door_open: np.ndarray | None = None,
-           resolution: dict[int, tuple[float, float]] | None = None) -> np.ndarray:
+           resolution: dict[int, tuple[float, float]] | None = None,
+           rng_car: np.random.Generator | None = None) -> np.ndarray:
     """The ECUs' values at the simulation rate, before CAN timing: an array [T, N_INPUTS] (NaN = not sent).
 
     CAN timing (cycle times, jitter, lost frames) and the sample-and-hold are applied afterwards
@@ -264,16 +265,19 @@ def report(truth: dict[str, np.ndarray], vehicle: VehicleParams, plant: PlantPar
     sig = np.full((n, N_INPUTS), np.nan)
     v = truth["v_mps"]
     # Draw every random quantity in a fixed order, whatever is switched on, so that switching one error
-    # source off leaves the others' realisations unchanged.
-    u_trans = rng.uniform(-1.0, 1.0)
-    z_off = rng.standard_normal()
+    # source off leaves the others' realisations unchanged. The car's own constants (accelerometer mounting
+    # bias, the torque model's offset and transient behaviour, tyre radii) come from ``rng_car``: a second
+    # drive of the same car (e.g. with ballast) has them too, only its noise is new.
+    car = rng if rng_car is None else rng_car
+    u_trans = car.uniform(-1.0, 1.0)
+    z_off = car.standard_normal()
+    z_bias = car.standard_normal()
+    z_radius = car.standard_normal(4)
     z_torque_noise = rng.standard_normal(n)
     ar_torque = ar1(rng, n, 1.0, max(errors.torque_slow_error_tau_s, 1e-3), dt)
-    z_bias = rng.standard_normal()
     ar_drift = ar1(rng, n, 1.0, 60.0, dt)
     z_accel = rng.standard_normal(n)
     z_vib = rng.standard_normal(n)
-    z_radius = rng.standard_normal(4)
     z_wheel = rng.standard_normal((n, 4))
     z_speed = rng.standard_normal(n)
     z_rpm = rng.standard_normal((n, 2))

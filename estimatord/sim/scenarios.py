@@ -3,9 +3,10 @@
 ``run_scenario(name, seed, ...)`` builds the road and the driver's plan from the seed, runs the plant
 (:mod:`estimatord.sim.plant`), and turns the truth into the ECUs' reports (:mod:`estimatord.sim.errors`) and
 their CAN timing (:mod:`estimatord.sim.traffic`). Three independent random streams come from the seed: the
-route (road details, speeds, stops, the vehicle's true base mass), the plant's events (per-brake-event gain,
-shift durations) and the reporting errors. The last two also depend on the ballast, so a ballasted run is the
-same route driven the same way but with its own noise, as a second test drive would be (Table I).
+route (road details, speeds, stops, the vehicle's true base mass), the car's own constants (accelerometer
+mounting bias, the torque model's offset, tyre radii), the plant's events (per-brake-event gain, shift
+durations) and the reporting noise. The last two also depend on the ballast, so a ballasted run is the same
+car on the same route driven the same way but with its own noise, as a second test drive would be (Table I).
 
 The true base mass is the configured nominal mass plus a random load of -50..+250 kg (driver, fuel, luggage),
 so an estimator that never leaves its nominal value is not right by accident.
@@ -394,13 +395,15 @@ def reference_config() -> Config | None:
 
 
 def _streams(seed: int, ballast_kg: float) -> tuple[np.random.Generator, np.random.Generator,
-                                                     np.random.Generator, np.random.Generator]:
+                                                     np.random.Generator, np.random.Generator,
+                                                     np.random.Generator]:
     b = round(ballast_kg * 1000.0) & 0xFFFFFFFF
     route = np.random.default_rng(np.random.SeedSequence([seed, 0x5EED01]))
+    car = np.random.default_rng(np.random.SeedSequence([seed, 0x5EED05]))
     events = np.random.default_rng(np.random.SeedSequence([seed, 0x5EED02, b]))
     errs = np.random.default_rng(np.random.SeedSequence([seed, 0x5EED03, b]))
     can_ = np.random.default_rng(np.random.SeedSequence([seed, 0x5EED04, b]))
-    return route, events, errs, can_
+    return route, events, errs, can_, car
 
 
 def _long_stop_interval(trace: SpeedTrace, min_s: float = 60.0) -> tuple[int, int] | None:
@@ -450,7 +453,7 @@ def run_scenario(name: str, seed: int = 0, ballast_kg: float = 0.0,
     if torque_scale_error_pct is not None:
         em = replace(em, torque_scale_error_pct=float(torque_scale_error_pct))
     sdef = SCENARIOS[name]
-    rng_route, rng_events, rng_err, rng_can = _streams(seed, ballast_kg)
+    rng_route, rng_events, rng_err, rng_can, rng_car = _streams(seed, ballast_kg)
 
     route = sdef.build(rng_route, vehicle)
     load = float(rng_route.uniform(-50.0, 250.0))
@@ -498,7 +501,8 @@ def run_scenario(name: str, seed: int = 0, ballast_kg: float = 0.0,
     truth["door_open"] = door
 
     resolution = resolution_from_config(cfg) if cfg is not None else None
-    ecu = report(truth, vehicle, plant, road, em, rng_err, dt_s, door_open=door, resolution=resolution)
+    ecu = report(truth, vehicle, plant, road, em, rng_err, dt_s, door_open=door, resolution=resolution,
+                 rng_car=rng_car)
     layout = layout_from_config(cfg)
     schedules = frame_schedules(layout, n * dt_s, em, rng_can)
     signals = sample_and_hold(ecu, schedules, dt_s, can_timing=em.can_timing)

@@ -1,0 +1,208 @@
+"""Markdown report of the accuracy benchmark, with matplotlib plots (as the paper's Fig. 7, 9-12)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from estimatord.core.types import ESTIMATORS, Reason
+from estimatord.sim.bench import HILL_SCENARIOS, ROW_KEYS, BenchOutcome, estimator_vehicle, true_base_mass
+
+COLORS = {"pea": "C0", "pea-series": "C1", "rls": "C2", "rls-multi": "C4", "kf": "C3"}
+
+
+def _fmt(x: Any) -> str:
+    if x is None:
+        return "–"
+    if isinstance(x, float):
+        return f"{x:.2f}"
+    return str(x)
+
+
+def _table(rows: list[dict[str, Any]]) -> str:
+    head = "| " + " | ".join(ROW_KEYS) + " |\n|" + "---|" * len(ROW_KEYS) + "\n"
+    return head + "".join("| " + " | ".join(_fmt(r[k]) for k in ROW_KEYS) + " |\n" for r in rows)
+
+
+def _plots(outdir: Path, seed: int, duration_s: float | None) -> list[tuple[str, str]]:
+    """Re-simulate a few evaluation drives and plot estimates against truth. Returns (file, caption)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from estimatord.core.estimator import Estimator
+    from estimatord.sim.scenarios import reference_config, run_scenario
+
+    config = reference_config()
+    assert config is not None
+    veh = estimator_vehicle(config)
+    figs: list[tuple[str, str]] = []
+
+    def sim(name: str, **kw: Any) -> Any:
+        return run_scenario(name, seed=seed, true_mass_kg=true_base_mass(veh.mass_kg, seed, name),
+                            duration_s=duration_s, **kw)
+
+    def est(r: Any, method: str = "pea", sup: Any = None, **kw: Any) -> np.ndarray:
+        e = Estimator(veh, dataclasses.replace(config.estimator, method=method, **kw),
+                      sup if sup is not None else config.supervisor, config.output, r.available)
+        return e.run(r.signals)
+
+    # Fig. 9 / 10 / 11: mass and gradient of every estimator against truth.
+    for name, xaxis in (("lommel", "t"), ("rural", "x"), ("urban", "t")):
+        r = sim(name)
+        x = r.truth["distance_m"] if xaxis == "x" else r.t
+        fig, ax = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
+        ax[0].plot(x, r.truth["mass_kg"], "k", lw=2, label="truth")
+        ax[1].plot(x, r.truth["gradient_pct"], "k", lw=2, label="truth")
+        for m in ESTIMATORS:
+            out = est(r, m)
+            ax[0].plot(x, out[:, 0], color=COLORS[m], lw=1, label=m)
+            ax[1].plot(x, out[:, 2], color=COLORS[m], lw=0.8, label=m)
+        ax[0].set_ylabel("mass (kg)")
+        ax[1].set_ylabel("gradient (%)")
+        ax[1].set_xlabel("distance (m)" if xaxis == "x" else "time (s)")
+        ax[0].legend(ncol=6, fontsize=8)
+        ax[0].set_title(f"{name}, evaluation seed {seed}, realistic errors")
+        tm = r.truth["mass_kg"][0]
+        ax[0].set_ylim(tm * 0.8, tm * 1.2)
+        fig.tight_layout()
+        fname = f"estimates_{name}.png"
+        fig.savefig(outdir / fname, dpi=80)
+        plt.close(fig)
+        figs.append((fname, f"Mass and gradient estimates against the truth, {name} "
+                     f"({'over distance, as Fig. 11' if xaxis == 'x' else 'over time, as Fig. 9-10'})."))
+
+    # Fig. 10 on clean data.
+    r = sim("rural", errors="clean")
+    fig, ax = plt.subplots(figsize=(11, 4))
+    ax.plot(r.t, r.truth["mass_kg"], "k", lw=2, label="truth")
+    for m in ESTIMATORS:
+        ax.plot(r.t, est(r, m)[:, 0], color=COLORS[m], lw=1, label=m)
+    ax.set_ylim(r.truth["mass_kg"][0] * 0.85, r.truth["mass_kg"][0] * 1.15)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("mass (kg)")
+    ax.legend(ncol=6, fontsize=8)
+    ax.set_title("rural, clean data (all error sources off), as Fig. 10")
+    fig.tight_layout()
+    fig.savefig(outdir / "estimates_rural_clean.png", dpi=80)
+    plt.close(fig)
+    figs.append(("estimates_rural_clean.png", "Every estimator on clean data (Fig. 10)."))
+
+    # Fig. 7: braking reported 1.75x, supervised against unsupervised PEA.
+    from estimatord.sim.errors import ErrorModel
+
+    r = sim("urban", errors=ErrorModel.clean().with_(brake_report_scale=1.75))
+    sup_off = dataclasses.replace(
+        config.supervisor, **{f.name: False for f in dataclasses.fields(config.supervisor)
+                              if f.name.startswith("enable_")})
+    fig, ax = plt.subplots(figsize=(11, 4))
+    ax.plot(r.t, r.truth["mass_kg"], "k", lw=2, label="truth")
+    ax.plot(r.t, est(r)[:, 0], "C0", label="PEA, supervised")
+    ax.plot(r.t, est(r, sup=sup_off)[:, 0], "C0--", label="PEA, supervisor off")
+    ax.set_ylim(r.truth["mass_kg"][0] * 0.6, r.truth["mass_kg"][0] * 1.4)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("mass (kg)")
+    ax.legend()
+    ax.set_title("urban, reported braking x 1.75 while braking (Fig. 7), otherwise clean")
+    fig.tight_layout()
+    fig.savefig(outdir / "fig7_brake_scale.png", dpi=80)
+    plt.close(fig)
+    figs.append(("fig7_brake_scale.png", "Reported braking force x 1.75: supervised PEA against the same "
+                 "PEA with every supervisor criterion off (Fig. 7)."))
+
+    # Fig. 12: condition number with and without fusion; supervisor activity.
+    r = sim("lommel")
+    out_f = est(r)
+    out_n = est(r, use_fusion=False)
+    fig, ax = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
+    ax[0].semilogy(r.t, out_n[:, 7], "C3", lw=0.8, label="without fusion")
+    ax[0].semilogy(r.t, out_f[:, 7], "C0", lw=0.8, label="with fusion (eq. 19)")
+    ax[0].set_ylabel("cond(M)")
+    ax[0].legend()
+    ax[0].set_title("lommel: condition number of M (Fig. 12) and the supervisor's reasons")
+    reasons = out_f[:, 6].astype(np.int64)
+    bits = [b for b in Reason if b.value and np.any(reasons & b.value)]
+    for k, b in enumerate(bits):
+        on = (reasons & b.value) != 0
+        ax[1].fill_between(r.t, k + 0.1, k + 0.9, where=on, step="mid", color=f"C{k % 10}")
+    ax[1].set_yticks([k + 0.5 for k in range(len(bits))])
+    ax[1].set_yticklabels([str(b.name) for b in bits], fontsize=7)
+    ax[1].set_xlabel("time (s)")
+    fig.tight_layout()
+    fig.savefig(outdir / "fig12_condition_supervisor.png", dpi=80)
+    plt.close(fig)
+    med_f, med_n = float(np.nanmedian(out_f[:, 7])), float(np.nanmedian(out_n[:, 7]))
+    figs.append(("fig12_condition_supervisor.png",
+                 f"Condition number of M with and without the accelerometer rows (median {med_f:.3g} with, "
+                 f"{med_n:.3g} without), and when each supervisor criterion paused the mass "
+                 "(Fig. 12, III-C)."))
+    return figs
+
+
+def write_report(outcome: BenchOutcome, outdir: str | Path, plots: bool = True) -> Path:
+    d = Path(outdir)
+    d.mkdir(parents=True, exist_ok=True)
+    plan = outcome.plan
+    (d / "bench.json").write_text(json.dumps(outcome.rows, indent=1) + "\n")
+    (d / "extras.json").write_text(json.dumps(outcome.extras, indent=1) + "\n")
+    ev = [r for r in outcome.rows if r["seed_set"] == "evaluation"]
+    tu = [r for r in outcome.rows if r["seed_set"] == "tuning"]
+    lines: list[str] = []
+    lines.append("# estimatord accuracy benchmark\n")
+    lines.append(f"{outcome.units} work units (each a drive and its +{plan.ballast_kg:g} kg ballasted twin, "
+                 f"every estimator over both) in {outcome.wall_s:.0f} s wall time.\n")
+    lines.append(f"- Scenarios: {', '.join(plan.scenarios)} (realistic errors); clean data: "
+                 f"{', '.join(plan.clean_scenarios)}"
+                 + (f"; every drive cut at {plan.duration_s:g} s" if plan.duration_s else "") + ".")
+    tuning = ", ".join(map(str, plan.tuning_seeds)) or "none in this run"
+    lines.append(f"- **Tuning seeds: {tuning}** -- the only seeds any default of "
+                 "`estimatord/core/settings.py` was tuned on.")
+    evaluation = ", ".join(map(str, plan.evaluation_seeds))
+    lines.append(f"- **Evaluation seeds: {evaluation}** -- never used for tuning.")
+    bs = ", ".join(f"{b:g} %" for b in plan.torque_scale_errors)
+    lines.append(f"- Constant torque scale errors b: {bs}.")
+    lines.append("- True base mass 6-14 % above nominal; the estimator is told the configured vehicle, with "
+                 "the plant's true driveline equivalent masses where the configuration has none.")
+    if outcome.overrides:
+        lines.append(f"- Settings overridden for this run: {outcome.overrides}.")
+    lines.append("\nFigures (see `estimatord/sim/bench.py`): mass error |estimate − truth|/truth after the "
+                 f"first {plan.settle_s:g} s of driving (median, 95th percentile, pooled over seeds and both "
+                 "runs); time to first come within 5 %; gradient RMS error at v ≥ 2 m/s after 30 s; ballast "
+                 "difference error (estimated heavy − light − 100 kg, mean over seeds); share of moving time "
+                 "paused.\n")
+    lines.append("## The bar (evaluation seeds)\n")
+    checks = outcome.checks
+    met = sum(1 for c in checks if c["pass"])
+    lines.append(f"{met} of {len(checks)} claims met.\n")
+    lines.append("| claim | met | figures |\n|---|---|---|")
+    for c in checks:
+        lines.append(f"| {c['claim']} | {'yes' if c['pass'] else 'no' if c['pass'] is not None else '–'} "
+                     f"| {c['detail']} |")
+    failed = [c for c in checks if c["pass"] is False]
+    if failed:
+        lines.append(f"\n**Not reached: {len(failed)} claims** (listed 'no' above). These are measured "
+                     "figures on seeds that tuning never saw; nothing was tuned on them to get closer.\n")
+    lines.append("\n## Evaluation seeds\n")
+    lines.append(_table(ev))
+    if tu:
+        lines.append("\n## Tuning seeds\n")
+        lines.append(_table(tu))
+    never_all = outcome.extras.get("never_within_5pct", {})
+    never = {k: v for k, v in never_all.items() if v and "|evaluation|" in k}
+    if never:
+        lines.append("\nRuns that never came within 5 % (estimator|scenario|seed set|b: runs): "
+                     + ", ".join(f"{k}: {v}" for k, v in sorted(never.items())) + "\n")
+    if plots:
+        seed = plan.evaluation_seeds[0]
+        lines.append("\n## Plots\n")
+        for fname, caption in _plots(d, seed, plan.duration_s):
+            lines.append(f"![{caption}]({fname})\n\n{caption}\n")
+    _ = HILL_SCENARIOS
+    p = d / "README.md"
+    p.write_text("\n".join(lines) + "\n")
+    return p

@@ -1,0 +1,91 @@
+"""The accuracy benchmark: figures computed right, JSON rows with the issue's keys, --quick end to end."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from estimatord.cli import main
+from estimatord.core.types import ESTIMATORS
+from estimatord.sim.bench import ROW_KEYS, RunStats, _row, check_bars, run_stats
+
+
+def _truth(n: int, dt: float, mass: float, v: float = 10.0) -> dict[str, np.ndarray]:
+    t = np.arange(n) * dt
+    return {"t_s": t, "mass_kg": np.full(n, mass), "v_mps": np.full(n, v), "gradient_pct": np.zeros(n)}
+
+
+def test_run_stats_measures_what_it_says() -> None:
+    dt, n = 0.01, 40000  # 400 s
+    tr = _truth(n, dt, 2000.0)
+    out = np.zeros((n, 8))
+    t = tr["t_s"]
+    out[:, 0] = np.where(t < 50.0, 1800.0, 2000.0 * 1.02)  # 10 % low, then 2 % high from 50 s
+    out[:, 2] = 0.3  # 0.3 % grade error everywhere
+    out[:, 6] = np.where(t < 100.0, 4, 0)  # paused for the first 100 s
+    s = run_stats(tr, out, dt, settle_s=120.0)
+    assert s.t_within_s == pytest.approx(50.0)
+    assert np.allclose(s.mass_err_pct, 2.0)
+    assert len(s.mass_err_pct) == pytest.approx(280, abs=2)  # 1 Hz after 120 s of driving
+    assert math.sqrt(s.grad_sq_sum / s.grad_n) == pytest.approx(0.3)
+    assert s.paused / s.moving == pytest.approx(0.25, abs=1e-3)
+    assert s.settled_mean_kg == pytest.approx(2040.0)
+
+
+def test_rows_pool_seeds_and_ballast_difference() -> None:
+    def rs(err: float, mean: float) -> RunStats:
+        return RunStats(np.full(100, err), 30.0, 4.0, 100, mean, 10, 100)
+
+    runs = [(rs(1.0, 2000.0), rs(3.0, 2110.0)), (rs(2.0, 2050.0), rs(2.0, 2140.0))]
+    row = _row("pea", "rural", "evaluation", 0.0, runs, 100.0)
+    assert tuple(row) == ROW_KEYS
+    assert row["mass_err_median_pct"] == pytest.approx(2.0)
+    assert row["ballast_diff_err_kg"] == pytest.approx(((110 - 100) + (90 - 100)) / 2)
+    assert row["gradient_rms_pct"] == pytest.approx(0.2)
+    assert row["paused_share"] == pytest.approx(0.1)
+
+
+def test_bar_checks_pass_and_fail_on_the_figures() -> None:
+    def row(est: str, med: float, p95: float, g: float, d: float, b: float = 0.0, sc: str = "lommel") -> dict:
+        return dict(zip(ROW_KEYS, (est, sc, "evaluation", b, med, p95, 10.0, g, d, 0.5), strict=True))
+
+    rows = [row("pea", 1.0, 4.0, 0.4, 20.0), row("rls", 3.0, 6.0, 0.4, 90.0), row("kf", 2.5, 6.0, 0.4, 60.0),
+            row("pea", 5.5, 8.0, 0.45, 30.0, b=5.0)]
+    checks = {c["claim"]: c["pass"] for c in check_bars(rows)}
+    assert checks["PEA mass error lommel: median ≤ 2 %, p95 ≤ 5 %"] is True
+    assert checks["PEA gradient RMS lommel ≤ 0.5 % grade"] is True
+    assert checks["PEA with b = 5 % on lommel: mass error grows ≤ b"] is True
+    assert checks["PEA beats RLS and KF by ≥ 2x on mass error, lommel"] is True
+    rows[0]["mass_err_median_pct"] = 1.5  # kf at 2.5 is no longer 2x worse; growth 4.0 still <= 5
+    checks = {c["claim"]: c["pass"] for c in check_bars(rows)}
+    assert checks["PEA beats RLS and KF by ≥ 2x on mass error, lommel"] is False
+
+
+def test_quick_bench_writes_rows_with_the_issue_keys(tmp_path: Path) -> None:
+    out = tmp_path / "quick.json"
+    assert main(["bench", "accuracy", "--quick", "--json", str(out), "--workers", "2"]) == 0
+    rows = json.loads(out.read_text())
+    assert rows and all(tuple(r) == ROW_KEYS for r in rows)
+    assert {r["estimator"] for r in rows} == set(ESTIMATORS)
+    assert {r["seed_set"] for r in rows} == {"evaluation"}
+    assert {r["torque_scale_error_pct"] for r in rows} == {0.0, 5.0}
+    assert {"rural", "lommel", "all", "rural/clean"} <= {r["scenario"] for r in rows}
+    for r in rows:
+        med = r["mass_err_median_pct"]
+        assert med is not None and 0.0 <= med <= r["mass_err_p95_pct"]
+        assert 0.0 <= r["paused_share"] <= 1.0
+        assert r["gradient_rms_pct"] is not None and r["gradient_rms_pct"] >= 0.0
+    # Sanity: on clean data the supervised PEA finds the mass (the benchmark measures a working estimator).
+    clean = next(r for r in rows if r["estimator"] == "pea" and r["scenario"] == "rural/clean")
+    assert clean["mass_err_median_pct"] < 1.0
+    assert clean["ballast_diff_err_kg"] is not None and abs(clean["ballast_diff_err_kg"]) < 40.0
+    # A constant torque scale error of +5 % moves the mass estimate: the b rows differ from the b=0 rows.
+    r0 = next(r for r in rows if r["estimator"] == "rls" and r["scenario"] == "rural"
+              and r["torque_scale_error_pct"] == 0.0)
+    r5 = next(r for r in rows if r["estimator"] == "rls" and r["scenario"] == "rural"
+              and r["torque_scale_error_pct"] == 5.0)
+    assert r0["mass_err_median_pct"] != r5["mass_err_median_pct"]

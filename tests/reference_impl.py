@@ -616,7 +616,8 @@ class ReferenceEstimator:
         if regress:
             ww = w * w if fused else 0.0
             beta_s = beta if fused else 0.0
-            fw2 = e.series_force_row_weight**2 if fused else 1.0
+            corrupting = any(reasons & int(Reason[c]) for c in CORRUPTING)
+            fw2 = (0.0 if corrupting else e.series_force_row_weight**2) if fused else 1.0
             self.mg = self.ag * self.mg + (1.0 - self.ag) * (fw2 + ww)
             self.ng = self.ag * self.ng + (1.0 - self.ag) * (
                 -fw2 * (kappa - uf * p2_fix) - ww * (kappa - af + beta_s)

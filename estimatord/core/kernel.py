@@ -315,7 +315,10 @@ def step(st: np.ndarray, pr: np.ndarray, x: np.ndarray, out: np.ndarray, work: n
         ag = pr[L.P_AFF_SG]
         ww = w * w if fused else 0.0
         beta_s = beta if fused else 0.0
-        fw2 = pr[L.P_SFW] ** 2 if fused else 1.0
+        # While the supervisor flags the force data as wrong (braking, slip, ...), a fused gradient estimator
+        # drops its force row and runs on the kinematic row alone.
+        clean_force = (reasons & CORRUPTING) == 0
+        fw2 = (pr[L.P_SFW] ** 2 if clean_force else 0.0) if fused else 1.0
         st[L.S_MG] = ag * st[L.S_MG] + (1.0 - ag) * (fw2 + ww)
         rows_ng = -fw2 * (kappa - uf * p2_fix) - ww * (kappa - af + beta_s)
         st[L.S_NG] = ag * st[L.S_NG] + (1.0 - ag) * rows_ng

@@ -232,8 +232,9 @@ def run_display(
     ``mode``: ``screen`` (refreshing terminal text), ``json`` (one JSON line per ``interval_s``: the display
     state with ``"t"``, monotonic seconds since start), ``once`` (after every output frame has arrived once,
     or ``wait_s`` passed, one JSON line, then exit: 0 if all frames were received, 1 otherwise).
-    ``frames``: in ``json`` mode also one line per received frame (``"event": "frame"`` with its decoded
-    values, or ``"event": "rejected"`` with the reason).
+    ``frames``: in ``json`` mode also one line per received frame (``"event": "frame"`` with its ID, payload
+    in hex and decoded values, or ``"event": "rejected"`` with the reason). ``"t"`` is on the same clock as
+    the state lines' and as the timeouts, so "no data after timeout" can be checked from the output alone.
     """
     stream = out if out is not None else sys.stdout
     stop = [False]
@@ -264,7 +265,14 @@ def run_display(
                 if frames and mode == "json":
                     if role is not None:
                         vals = decoder.latest(role, now) or {}
-                        rec = {"event": "frame", "t": round(now - start, 4), "role": role, "values": vals}
+                        rec = {
+                            "event": "frame",
+                            "t": round(now - start, 4),
+                            "role": role,
+                            "id": msg.arbitration_id,
+                            "data": bytes(msg.data).hex(),
+                            "values": vals,
+                        }
                         stream.write(json.dumps(_clean(rec)) + "\n")
                     else:
                         kinds = [k for k in REJECT_KINDS if decoder.counters.get(k, 0) > before[k]]

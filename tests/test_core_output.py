@@ -1,0 +1,165 @@
+"""The output stage and the facade: statuses, spreads, restore / trusted mass, the in-series and the
+output-filter structures, NaN safety (hold + INPUT_INVALID) and the FAULT reset."""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+from core_plant import REF_VEHICLE, PlantRun, availability, simulate
+
+from estimatord.core import layout as L
+from estimatord.core.estimator import Estimator
+from estimatord.core.settings import EstimatorSettings, OutputSettings, SupervisorSettings
+from estimatord.core.types import ESTIMATORS, IN_DRIVE_FORCE, IN_V, N_INPUTS, EstimateStatus, Reason
+
+AVAIL = availability("v_mps", "drive_force_n", "ax_mps2")
+
+
+@functools.cache
+def drive() -> PlantRun:
+    return simulate(2300.0, 5.0, duration_s=60.0)
+
+
+def make(method: str = "pea", **out: object) -> Estimator:
+    return Estimator(
+        REF_VEHICLE, EstimatorSettings(method=method), SupervisorSettings(), OutputSettings(**out), AVAIL
+    )  # type: ignore[arg-type]
+
+
+def test_dt_and_row_shape() -> None:
+    e = make()
+    assert e.dt == pytest.approx(0.01)
+    row = e.step(drive().signals[0])
+    assert row.shape == (8,) and row.dtype == np.float64
+    with pytest.raises(ValueError):
+        e.step(np.zeros(3))
+    with pytest.raises(ValueError):
+        e.run(np.zeros((5, 3)))
+
+
+def test_status_sequence_init_converging_valid() -> None:
+    out = make().run(drive().signals)
+    ms = out[:, 4].astype(int)
+    assert ms[0] == EstimateStatus.INIT
+    first_conv = int(np.argmax(ms == EstimateStatus.CONVERGING))
+    first_valid = int(np.argmax(ms == EstimateStatus.VALID))
+    assert 0 < first_conv < first_valid
+    # VALID means the spread is below the configured threshold
+    assert np.all(out[ms == EstimateStatus.VALID, 1] <= OutputSettings().valid_mass_std_kg)
+    # once valid, a pause shows HELD, never INIT again
+    assert set(ms[first_valid:].tolist()) <= {EstimateStatus.VALID, EstimateStatus.HELD}
+    assert np.all(out[:, 1] > 0.0) and np.all(np.isfinite(out))
+
+
+def test_spread_shrinks_as_it_converges() -> None:
+    out = make().run(drive().signals)
+    assert out[-1, 1] < 0.1 * OutputSettings().initial_mass_std_kg
+    assert out[-1, 3] < OutputSettings().valid_gradient_std_pct
+
+
+def test_paused_output_holds_exactly() -> None:
+    """III-A: while the supervisor pauses, the output filter's gains are zero: the value is held."""
+    out = make().run(drive().signals)
+    paused = out[:, 6] != 0
+    idx = np.nonzero(paused[1:] & paused[:-1])[0] + 1
+    assert len(idx) > 50
+    assert np.all(out[idx, 0] == out[idx - 1, 0])
+    assert np.all(out[idx, 1] == out[idx - 1, 1])
+
+
+def test_trusted_mass_and_restore() -> None:
+    e = make()
+    assert e.trusted_mass() is None
+    e.run(drive().signals)
+    tm = e.trusted_mass()
+    assert tm is not None and abs(tm[0] - 2300.0) < 0.005 * 2300.0 and tm[1] < 60.0
+    f = make()
+    f.restore(2250.0, 20.0)
+    assert f.trusted_mass() == (2250.0, 20.0)
+    row = f.step(drive().signals[0]).copy()
+    assert row[0] == 2250.0
+    assert row[1] == pytest.approx(np.hypot(20.0, OutputSettings().restored_std_widen_kg))
+    assert row[4] == EstimateStatus.CONVERGING  # restored: usable as a prior, not yet confirmed
+    with pytest.raises(ValueError):
+        f.restore(50_000.0, 10.0)
+    with pytest.raises(ValueError):
+        f.restore(float("nan"), 10.0)
+
+
+def test_restore_speeds_up_and_is_corrected() -> None:
+    """A restored mass seeds every estimator: right -> VALID sooner; wrong -> corrected by the data."""
+    sig = drive().signals
+    fresh = make().run(sig)
+    right = make()
+    right.restore(2300.0, 30.0)
+    r = right.run(sig)
+    t_fresh = int(np.argmax(fresh[:, 4] == EstimateStatus.VALID))
+    t_right = int(np.argmax(r[:, 4] == EstimateStatus.VALID))
+    assert t_right <= t_fresh
+    wrong = make()
+    wrong.restore(1700.0, 30.0)
+    w = wrong.run(sig)
+    assert abs(w[-1, 0] - 2300.0) < 0.005 * 2300.0
+
+
+@pytest.mark.parametrize("method", ESTIMATORS)
+def test_non_finite_inputs_hold_and_recover(method: str) -> None:
+    sig = drive().signals.copy()
+    sig[2000:2100, IN_V] = np.nan
+    sig[3000:3050, IN_DRIVE_FORCE] = np.inf
+    sig[3500, IN_V] = 1e9  # absurd: treated as invalid
+    e = make(method)
+    out = e.run(sig)
+    assert np.all(np.isfinite(out))
+    for a, b in ((2000, 2100), (3000, 3050), (3500, 3501)):
+        seg = out[a:b]
+        assert np.all(seg[:, 4] == EstimateStatus.INVALID) and np.all(seg[:, 5] == EstimateStatus.INVALID)
+        assert np.all(seg[:, 6] == int(Reason.INPUT_INVALID))
+        assert np.all(seg[:, 0] == out[a - 1, 0])  # held
+    # after a gap the filters warm up again, then adapt
+    assert out[2100, 6].astype(int) & int(Reason.WARMUP)
+    ok = (EstimateStatus.VALID, EstimateStatus.HELD)
+    if method == "kf":  # Table III's noise model keeps the KF's own spread above the VALID threshold
+        ok = (*ok, EstimateStatus.CONVERGING)
+    assert out[-1, 4] in ok
+    assert e.faults == 0
+
+
+def test_internal_non_finite_state_resets_with_fault() -> None:
+    sig = drive().signals
+    e = make()
+    e.run(sig[:3000])
+    trusted = e.trusted_mass()
+    assert trusted is not None
+    e._st[L.S_M + 4] = np.nan  # corrupt the regressor (white box: cannot happen from finite inputs)
+    out = e.run(sig[3000:3300])
+    assert e.faults == 1
+    assert out[0, 4] == EstimateStatus.FAULT and out[0, 5] == EstimateStatus.FAULT
+    assert np.all(np.isfinite(out))
+    assert np.all(out[:100, 4] == EstimateStatus.FAULT)  # shown for fault_hold_s = 1 s
+    assert out[0, 0] == pytest.approx(trusted[0])  # re-seeded with the last trusted mass
+    assert out[-1, 4] != EstimateStatus.FAULT
+
+
+def test_in_series_structure_selectable_both_ways() -> None:
+    sig = drive().signals
+    a = make("pea-series").run(sig)
+    b = make("pea", structure="in-series").run(sig)
+    c = make("pea").run(sig)
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+    for o in (a, c):
+        assert abs(o[-1, 0] - 2300.0) < 0.005 * 2300.0
+
+
+def test_availability_vector_must_match() -> None:
+    with pytest.raises(ValueError):
+        Estimator(
+            REF_VEHICLE,
+            EstimatorSettings(),
+            SupervisorSettings(),
+            OutputSettings(),
+            np.ones(N_INPUTS - 1, bool),
+        )

@@ -44,8 +44,6 @@ import numpy as np
 
 from estimatord.config import Config, ConfigError, load_config
 from estimatord.core.types import (
-    IN_DOOR_OPEN,
-    IN_IGNITION,
     IN_V,
     INPUT_NAMES,
     N_INPUTS,
@@ -57,6 +55,7 @@ from estimatord.io.notify import SystemdNotifier
 from estimatord.io.reconnect import LinkState, ManagedBus
 from estimatord.io.state import AlreadyRunning, InstanceLock, LearnedState, load_state, save_state, widened
 from estimatord.logging_setup import LogOnce, configure_logging, get_logger
+from estimatord.pipeline import RESTORE_CONFIRM_S, STANDSTILL_MPS, TickEvent, TickPipeline  # noqa: F401
 from estimatord.ticker import RingStats, Ticker
 
 EXIT_OK: Final = 0
@@ -68,10 +67,6 @@ EXIT_ALREADY_RUNNING: Final = 3
 #: watchdog test: the event loop keeps running, ticks stop). Ignored unless set.
 STALL_ENV: Final = "ESTIMATORD_FAULT_STALL_FILE"
 
-#: Seconds of unpaused mass adaptation this drive after which a restored mass counts as confirmed.
-RESTORE_CONFIRM_S: Final = 20.0
-#: Below this speed the vehicle counts as standing (a door opening then may change the payload).
-STANDSTILL_MPS: Final = 0.5
 
 #: Decoder counter kinds that mean an input frame was dropped or is suspect (status frame HealthFrameErrors).
 FRAME_FAULT_KINDS: Final = (
@@ -140,6 +135,8 @@ class Daemon:
         self.packer = OutputPacker(config)
         self._estimator_cls = Estimator
         self.estimator = self._new_estimator()
+        # One tick (snapshot, step, door/ignition feedback, restored flag): the same object replays logs.
+        self.pipeline = TickPipeline(config, estimator=self.estimator, decoder=self.decoder)
         self.dt = float(self.estimator.dt)
         scale = float(self.options.time_scale)
         if not scale > 0.0 or not math.isfinite(scale):
@@ -163,10 +160,7 @@ class Daemon:
         self._stall_file = Path(os.environ[STALL_ENV]) if os.environ.get(STALL_ENV) else None
         self._lock: InstanceLock | None = None
         self._available = np.asarray(config.available, dtype=bool)
-        self._prev_door = 0.0
-        self._prev_ign = math.nan
         self._last_saved: tuple[float, float] | None = None
-        self._adapted_total_s = 0.0
         self._decoder_faults_at_status = 0
         self._overruns_at_status = 0
         self._outputs = self._output_schedule()
@@ -229,9 +223,8 @@ class Daemon:
             return
         # The core widens the spread by output.restored_std_widen_kg itself (the load may have changed).
         mass, std = widened(res.state, self.config.output.restored_std_widen_kg)
-        self.estimator.restore(res.state.mass_kg, res.state.mass_std_kg)
+        self.pipeline.restore(res.state.mass_kg, res.state.mass_std_kg, res.state.adapted_s)
         self.health.restored = True
-        self._adapted_total_s = res.state.adapted_s
         self._last_saved = (res.state.mass_kg, res.state.mass_std_kg)
         self.log.info(
             "state_restored",
@@ -408,23 +401,25 @@ class Daemon:
                 return
 
     def _step(self, now: float) -> None:
-        inputs, _ages = self.decoder.snapshot(now)
+        inputs, row, events = self.pipeline.tick(now)
         self.inputs = inputs
-        row = self.estimator.step(inputs)
         self.row = row
         self.sim_time_s += self.dt
-        self._track(inputs, row)
+        self._track(inputs, row, events)
         self._send_due(now)
 
-    def _track(self, inputs: np.ndarray, row: np.ndarray) -> None:
-        """State changes worth an event, the restored flag, door/ignition edges."""
-        reasons = row[R_REASONS]
-        if reasons == 0 and int(row[R_MASS_STATUS]) in (EstimateStatus.CONVERGING, EstimateStatus.VALID):
-            self.health.adapted_this_drive_s += self.dt
-            self._adapted_total_s += self.dt
-            if self.health.restored and self.health.adapted_this_drive_s >= RESTORE_CONFIRM_S:
-                self.health.restored = False
+    def _track(self, inputs: np.ndarray, row: np.ndarray, events: list[TickEvent]) -> None:
+        """State changes worth an event; the restored flag and door/ignition edges come from the pipeline."""
+        p = self.pipeline
+        self.health.restored = p.restored
+        self.health.adapted_this_drive_s = p.adapted_this_drive_s
+        for ev in events:
+            if ev.kind == "restored_confirmed":
                 self.log.info("restored_mass_confirmed", mass_kg=round(float(row[R_MASS]), 1))
+            elif ev.kind == "mass_suspect":
+                self.log.info(
+                    "mass_suspect", reason=ev.reason, mass_kg=round(ev.mass_kg, 1), std_kg=round(ev.std_kg, 1)
+                )
         ms, gs = int(row[R_MASS_STATUS]), int(row[R_GRAD_STATUS])
         if ms != self._last_status_mass or gs != self._last_status_grad:
             bad = {EstimateStatus.INVALID, EstimateStatus.FAULT}
@@ -449,36 +444,6 @@ class Daemon:
             else:
                 self.log.info("inputs_valid")
             self.health.invalid_inputs = invalid
-        self._door_ignition(inputs, row)
-
-    def _door_ignition(self, inputs: np.ndarray, row: np.ndarray) -> None:
-        """A door opened at standstill, or the ignition switched on: the payload may have changed, so the
-        mass on the bus becomes a prior again (spread widened, restored flag set) until confirmed."""
-        trigger = None
-        if self._available[IN_DOOR_OPEN]:
-            door = inputs[IN_DOOR_OPEN]
-            v = inputs[IN_V]
-            if door == 1.0 and self._prev_door != 1.0 and (not math.isfinite(v) or abs(v) < STANDSTILL_MPS):
-                trigger = "door opened at standstill"
-            if math.isfinite(door):
-                self._prev_door = door
-        if self._available[IN_IGNITION]:
-            ign = inputs[IN_IGNITION]
-            if ign == 1.0 and self._prev_ign == 0.0:
-                trigger = "ignition switched on"
-            if math.isfinite(ign):
-                self._prev_ign = ign
-        if trigger is None:
-            return
-        mass, std = float(row[R_MASS]), float(row[R_MASS_STD])
-        if not (math.isfinite(mass) and math.isfinite(std)):
-            return
-        mass = min(max(mass, self.config.vehicle.mass_min_kg), self.config.vehicle.mass_max_kg)
-        new_std = math.hypot(std, self.config.output.restored_std_widen_kg)
-        self.estimator.restore(mass, std)  # widened by the core
-        self.health.restored = True
-        self.health.adapted_this_drive_s = 0.0
-        self.log.info("mass_suspect", reason=trigger, mass_kg=round(mass, 1), std_kg=round(new_std, 1))
 
     # --------------------------------------------------------------------------------------- the output --
     def _send_due(self, now: float, force_roles: tuple[str, ...] = ()) -> None:
@@ -679,7 +644,7 @@ class Daemon:
             mass_std_kg=std,
             fingerprint=self.config.fingerprint(),
             saved_at_unix=time.time(),
-            adapted_s=self._adapted_total_s,
+            adapted_s=self.pipeline.adapted_total_s,
         )
 
     def _save_now(self, final: bool = False) -> bool:

@@ -282,3 +282,11 @@ def test_copy_of_log_with_other_name_runs_alone(tmp_path: Path, logs: dict[str, 
     out = tmp_path / "one.csv"
     assert cli_main(["replay", str(p), "--out", str(out), "-j", "4"]) == 0
     assert out.is_file() and out.read_text().startswith("t_s,mass_kg,")
+
+
+def test_empty_log_is_an_error(tmp_path: Path) -> None:
+    p = tmp_path / "empty.log"
+    p.write_text("")
+    with pytest.raises(LogFormatError, match="no CAN frames"):
+        list(read_log(p))
+    assert cli_main(["replay", str(p), "--out", str(tmp_path / "e.csv")]) == 1

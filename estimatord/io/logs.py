@@ -215,6 +215,9 @@ class LogReader:
             yield from self._read_blf()
         else:
             yield from self._read_mf4()
+        if self.progress.frames == 0:
+            # An empty recording is a mistake to report (logger not started, wrong file), not a quiet drive.
+            raise self._error("end of file", "no CAN frames in the file")
 
     def _error(self, position: str, problem: str) -> LogFormatError:
         return LogFormatError(self.path, position, problem, self.progress.frames)

@@ -211,3 +211,27 @@ def test_coasting_in_neutral_holds() -> None:
     out = e.run(sig)
     assert np.all(out[:, 0] == 1800.0)
     assert np.all(out[:, 6].astype(int) & int(Reason.LOW_DRIVE_FORCE | Reason.WARMUP | Reason.HOLD_OFF))
+
+
+def test_converges_from_engine_torque_and_gear() -> None:
+    """The same drive reported the production way: engine torque through the engaged gear (no half-shaft
+    force), gear chosen from speed; the drive force is reconstructed by the model (eq. 1's F_drive)."""
+    from estimatord.core.types import IN_ENGINE_TORQUE, IN_GEAR
+
+    r = plant(2000.0, 5.0)
+    veh = REF_VEHICLE
+    sig = r.signals.copy()
+    v = sig[:, IN_V]
+    gear = np.clip(np.searchsorted([8.0, 13.0, 18.0, 23.0, 28.0, 33.0, 38.0], v) + 1, 1, veh.n_gears)
+    sig[:, IN_GEAR] = gear
+    ratio = np.array(veh.gear_ratios)[gear - 1] * veh.final_drive_ratio
+    f = r.f_drive
+    eta = np.where(f >= 0.0, veh.driveline_efficiency, 1.0 / veh.driveline_efficiency)
+    sig[:, IN_ENGINE_TORQUE] = f * veh.wheel_radius_m / (ratio * eta)
+    sig[:, IN_DRIVE_FORCE] = np.nan
+    avail = availability("v_mps", "engine_torque_nm", "gear", "ax_mps2")
+    out = run(sig, avail)
+    assert settle_time(out[:, 0] - 2000.0, MASS_TOL * 2000.0) <= MASS_SETTLE_S
+    assert settle_time(out[:, 2] - 5.0, GRADE_TOL_PCT) <= GRADE_SETTLE_S
+    # gear changes are shifts: the supervisor pauses (and holds off) at each one
+    assert np.any(out[:, 6].astype(int) & int(Reason.GEAR_SHIFT))

@@ -43,10 +43,23 @@ Observer (eq. 10): x̂' = φΘ̂ + L(v - x̂), stepped exactly for the held righ
 Condition number (eq. 23): closed-form eigenvalues of the symmetric 2x2 (3x3 with bias) M.
 
 In-series estimators (III-B, Fig. 3): two single-parameter PEAs with scalar regressors:
- - gradient: κ - u_f·p2_fixed = -p1 (force row, mass fixed at the output's trusted value) and, fused,
-   κ_2 + β̂ = -p1, with a short memory; runs always.
+ - gradient: κ - u_f·p2_fixed = -p1 (force row, mass fixed at the mass estimator's last trusted value) and,
+   fused, κ_2 + β̂ = -p1, with a short memory; runs always. With the accelerometer the force row is
+   down-weighted (``series_force_row_weight``) and dropped while the supervisor flags the force data as wrong
+   (braking, slip, ...): a force row absorbs the mass error into the gradient (δp1 ≈ ū·δp2), and then the
+   mass estimator behind it has nothing left to learn. Without the accelerometer a fixed-mass gradient
+   estimator cannot separate the two at all, so the gradient comes from the coupled PEA (kernel.py).
  - mass: κ + (p̂1)_f = u_f·p2 (the gradient estimate filtered by the same filter), and, fused,
-   κ_1 - β̂ = u_f·p2; its regressor and update are switched by the supervisor and hold otherwise.
+   κ_1 - β̂ = u_f·p2; its regressor and update are switched by the supervisor and hold otherwise (the
+   regressor forgets only over accepted data).
+
+Supervision and the coupled regressor (paper notes' pitfall). The coupled M_N is never frozen: it adapts
+continuously while the vehicle moves (the gradient keeps changing), and in III-A only the output filter
+pauses. A rejected event (braking with a mis-reported force) then lives on in M_N after the criterion
+clears, weighted by its leverage, and the PEA needs time to re-converge; so the III-A output filter resumes
+only when (a) the share of the mass information Σu_f² in M_N that came from rejected ticks has decayed below
+``max_rejected_share``, and (b) the PEA has caught up with its regressor, |M⁻¹(MΘ̂ - N)|_p2 (= Θ̂ - Θ_LS, by
+eq. 16) below ``max_pea_lag_fraction``·p2. Both show as HOLD_OFF.
 """
 
 from __future__ import annotations

@@ -250,7 +250,7 @@ def run_display(
     next_show = start
     deadline = None if duration_s is None else start + duration_s
     tty = mode == "screen" and bool(getattr(stream, "isatty", lambda: False)())
-    roles = list(decoder.config.outputs)
+    roles = [r for r, f in decoder.config.outputs.items() if f.enabled]
     try:
         while not stop[0]:
             now = clock()

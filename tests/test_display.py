@@ -146,3 +146,31 @@ def test_run_display_json_over_virtual_bus(config: Config) -> None:
     # Nothing was sent in the last ~0.6 s of the run: the final state is "no data", not the last number.
     assert states[-1]["mass"]["state"] == "no data" and states[-1]["mass"]["value"] is None
     assert states[-1]["rejected"] == {"bad_checksum": 1}
+
+
+def test_once_mode_prints_one_state_or_fails_without_frames(config: Config) -> None:
+    chan = f"display-once-{time.monotonic_ns()}"
+    rx = can.Bus(interface="virtual", channel=chan)
+    tx = can.Bus(interface="virtual", channel=chan)
+    pk = OutputPacker(config)
+    try:
+        for m in (
+            pk.pack_mass(1990.0, 20.0, EstimateStatus.CONVERGING),
+            pk.pack_gradient(1.5, 0.4, EstimateStatus.VALID),
+            pk.pack_status(int(Reason.LOW_SPEED), 10.0, DaemonState.RUNNING),
+        ):
+            assert m is not None
+            tx.send(m)
+        out = io.StringIO()
+        rc = run_display(rx, OutputDecoder(config), mode="once", wait_s=5.0, out=out)
+        assert rc == 0
+        lines = out.getvalue().splitlines()
+        assert len(lines) == 1
+        s = json.loads(lines[0])
+        assert s["mass"]["value"] == pytest.approx(1990.0) and s["status"]["reason_names"] == ["low_speed"]
+        out = io.StringIO()
+        assert run_display(rx, OutputDecoder(config), mode="once", wait_s=0.3, out=out) == 1
+        assert json.loads(out.getvalue())["mass"]["state"] == "no data"
+    finally:
+        tx.shutdown()
+        rx.shutdown()

@@ -71,11 +71,13 @@ def simulate(
     a_exc: Callable[[float], float] = a_exc_default,
     coast_force_n: float | None = None,
     accel_bias: float = 0.0,
+    driveline_eq_mass: float = 0.0,
 ) -> PlantRun:
     """Integrate the plant. Feed-forward force m·(a_exc + g·s) + losses(v_ref), v_ref' = a_exc, is the drive
     force; with ``coast_force_n`` set, the drive force is floored there (engine overrun) and the rest of a
     deceleration comes from the friction brakes (reported as brake pressure through the vehicle's gain).
-    Signals: v, drive force, brake pressure, a_x = dv/dt + g sin θ (+ ``accel_bias``)."""
+    Signals: v, drive force, brake pressure, a_x = dv/dt + g sin θ (+ ``accel_bias``).
+    ``driveline_eq_mass``: rotating inertia as an equivalent mass, (m + m_eq)·dv/dt = F - m·g·s - losses."""
     grade = grade_pct if callable(grade_pct) else (lambda _t, g=grade_pct: g)
     cmu = vehicle.rolling_resistance
     cda = 0.5 * vehicle.air_density_kg_m3 * vehicle.drag_coefficient * vehicle.frontal_area_m2
@@ -86,7 +88,8 @@ def simulate(
 
     def forces(t: float, vr: float) -> tuple[float, float]:
         th = theta(t)
-        ff = mass * (a_exc(t) + G * (math.sin(th) + cmu * math.cos(th))) + cvf * vr + cda * vr * abs(vr)
+        grav = mass * G * (math.sin(th) + cmu * math.cos(th))
+        ff = (mass + driveline_eq_mass) * a_exc(t) + grav + cvf * vr + cda * vr * abs(vr)
         if coast_force_n is None or ff >= coast_force_n:
             return ff, 0.0
         return coast_force_n, coast_force_n - ff
@@ -94,8 +97,8 @@ def simulate(
     def deriv(t: float, v: float, vr: float) -> tuple[float, float]:
         th = theta(t)
         fd, fb = forces(t, vr)
-        f = fd - fb - cvf * v - cda * v * abs(v)
-        return f / mass - G * (math.sin(th) + cmu * math.cos(th)), a_exc(t)
+        f = fd - fb - cvf * v - cda * v * abs(v) - mass * G * (math.sin(th) + cmu * math.cos(th))
+        return f / (mass + driveline_eq_mass), a_exc(t)
 
     h = 1.0 / rate_hz
     n = round(duration_s * rate_hz)

@@ -235,3 +235,21 @@ def test_converges_from_engine_torque_and_gear() -> None:
     assert settle_time(out[:, 2] - 5.0, GRADE_TOL_PCT) <= GRADE_SETTLE_S
     # gear changes are shifts: the supervisor pauses (and holds off) at each one
     assert np.any(out[:, 6].astype(int) & int(Reason.GEAR_SHIFT))
+
+
+def test_driveline_inertia_as_equivalent_mass() -> None:
+    """With the rotating inertia configured per gear (vehicle.gear_equivalent_mass_kg), the estimate is the
+    vehicle's mass; unconfigured, the inertia biases the mass (it is part of F_drive, section II-A)."""
+    import dataclasses
+
+    from estimatord.core.types import IN_GEAR
+
+    r = simulate(1800.0, 4.0, duration_s=60.0, driveline_eq_mass=120.0)
+    sig = r.signals.copy()
+    sig[:, IN_GEAR] = 3.0
+    avail = availability("v_mps", "drive_force_n", "ax_mps2", "gear")
+    veh = dataclasses.replace(REF_VEHICLE, gear_equivalent_mass_kg=(300.0, 200.0, 120.0, 80.0))
+    good = Estimator(veh, EstimatorSettings(), SupervisorSettings(), OutputSettings(), avail).run(sig)
+    bad = Estimator(REF_VEHICLE, EstimatorSettings(), SupervisorSettings(), OutputSettings(), avail).run(sig)
+    assert abs(good[-1, 0] - 1800.0) < 0.005 * 1800.0 and abs(good[-1, 2] - 4.0) < 0.1
+    assert abs(bad[-1, 0] - 1800.0) > 0.03 * 1800.0

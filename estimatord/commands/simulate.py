@@ -47,6 +47,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--traffic-format", action="append", metavar="EXT",
                    help="traffic log suffix, repeatable (default: log and asc; python-can writes by suffix)")
     p.add_argument("--out-dir", metavar="DIR", help="where to write the files")
+    from estimatord.sim.player import add_bus_arguments  # --bus: play onto a CAN bus (tools)
+
+    add_bus_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -58,6 +61,10 @@ def run(args: argparse.Namespace) -> int:
         for name, desc in list_scenarios():
             print(f"{name:<{width}}  {desc}")
         return 0
+    if args.bus and args.signals:
+        from estimatord.sim.player import play_signals_table
+
+        return play_signals_table(args)
     if not args.scenario:
         print("estimatord simulate: a SCENARIO is required (or --list)", file=sys.stderr)
         return 2
@@ -65,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"estimatord simulate: unknown scenario {args.scenario!r}; known: {', '.join(SCENARIOS)}",
               file=sys.stderr)
         return 2
-    if not args.out_dir:
+    if not args.out_dir and not args.bus:
         print("estimatord simulate: --out-dir DIR is required", file=sys.stderr)
         return 2
 
@@ -99,6 +106,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"estimatord simulate: {exc}", file=sys.stderr)
         return 2
     t_sim = time.perf_counter() - t0
+    if args.bus:
+        from estimatord.sim.player import play_result
+
+        return play_result(result, config, args)
     traffic: tuple[str, ...] = ()
     if not args.no_traffic:
         if config is None:

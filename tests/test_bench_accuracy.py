@@ -73,7 +73,7 @@ def test_quick_bench_writes_rows_with_the_issue_keys(tmp_path: Path) -> None:
     assert {r["estimator"] for r in rows} == set(ESTIMATORS)
     assert {r["seed_set"] for r in rows} == {"evaluation"}
     assert {r["torque_scale_error_pct"] for r in rows} == {0.0, 5.0}
-    assert {"rural", "lommel", "all", "rural/clean"} <= {r["scenario"] for r in rows}
+    assert {"rural", "lommel", "all-tarmac", "rural/clean"} <= {r["scenario"] for r in rows}
     for r in rows:
         med = r["mass_err_median_pct"]
         assert med is not None and 0.0 <= med <= r["mass_err_p95_pct"]

@@ -16,6 +16,10 @@ the figures are:
   averaged over the seeds (the paper's Table I compares such averages);
 * ``paused_share``: share of the moving time (v > 0.5 m/s) in which the supervisor paused mass adaptation.
 
+Scenario ``all-tarmac`` pools the realistic drives on tarmac (every scenario but washboard and unmetalled,
+whose surfaces add rolling resistance the estimator is not told of, section V-B); ``NAME/clean`` rows are the
+clean runs (Fig. 10).
+
 Seeds: the tuning seeds are the only ones any default in :mod:`estimatord.core.settings` was tuned on; the
 evaluation seeds are never used for tuning. Both sets are named in the report.
 """
@@ -42,6 +46,9 @@ ROW_KEYS: tuple[str, ...] = (
     "t_within_5pct_s", "gradient_rms_pct", "ballast_diff_err_kg", "paused_share",
 )
 HILL_SCENARIOS = ("lommel", "washboard")
+# Scenarios on surfaces whose rolling resistance the estimator is not told (section V-B: the paper shows the
+# mass estimate following the surface). They get their own rows but stay out of the pooled "all-tarmac" row.
+SURFACE_SCENARIOS = ("washboard", "unmetalled")
 # Scenarios whose reported torque and brake data carry the powertrain errors (all of them, realistic errors).
 SUITE = ("lommel", "urban", "rural", "motorway", "washboard", "unmetalled", "payload-step")
 
@@ -229,7 +236,8 @@ def _row(estimator: str, scenario: str, seed_set: str, b: float, runs: list[tupl
 
 
 def aggregate(results: list[UnitResult], ballast_kg: float) -> tuple[list[dict[str, Any]], dict[str, Any]]:
-    """Rows (per estimator, scenario, seed set, b; plus scenario "all" over the realistic suite) and extras
+    """Rows (per estimator, scenario, seed set, b; plus scenario "all-tarmac" pooling the realistic drives on
+    tarmac, i.e. all but :data:`SURFACE_SCENARIOS`) and extras
     (per-seed ballast differences, runs that never came within 5 %)."""
     groups: dict[tuple[str, str, str, float], list[tuple[RunStats, RunStats]]] = {}
     extras: dict[str, Any] = {"ballast_diff_per_seed": {}, "never_within_5pct": {}}
@@ -238,8 +246,8 @@ def aggregate(results: list[UnitResult], ballast_kg: float) -> tuple[list[dict[s
         name = u.scenario if u.errors == "realistic" else f"{u.scenario}/clean"
         for est, pair in res.stats.items():
             groups.setdefault((est, name, u.seed_set, u.b_pct), []).append(pair)
-            if u.errors == "realistic":
-                groups.setdefault((est, "all", u.seed_set, u.b_pct), []).append(pair)
+            if u.errors == "realistic" and u.scenario not in SURFACE_SCENARIOS:
+                groups.setdefault((est, "all-tarmac", u.seed_set, u.b_pct), []).append(pair)
             key = f"{est}|{name}|{u.seed_set}|{u.b_pct:g}"
             d = pair[1].settled_mean_kg - pair[0].settled_mean_kg - ballast_kg
             extras["ballast_diff_per_seed"].setdefault(key, []).append(
@@ -248,8 +256,9 @@ def aggregate(results: list[UnitResult], ballast_kg: float) -> tuple[list[dict[s
             extras["never_within_5pct"][key] = extras["never_within_5pct"].get(key, 0) + never
     order = {n: i for i, n in enumerate(ESTIMATORS)}
     rows = [_row(e, sc, ss, b, runs, ballast_kg) for (e, sc, ss, b), runs in groups.items()]
-    rows.sort(key=lambda r: (r["seed_set"] != "evaluation", r["scenario"] == "all", "/clean" in r["scenario"],
-                             r["scenario"], r["torque_scale_error_pct"], order.get(r["estimator"], 99)))
+    rows.sort(key=lambda r: (r["seed_set"] != "evaluation", r["scenario"] == "all-tarmac",
+                             "/clean" in r["scenario"], r["scenario"], r["torque_scale_error_pct"],
+                             order.get(r["estimator"], 99)))
     return rows, extras
 
 

@@ -104,6 +104,8 @@ def _plots(outdir: Path, seed: int, duration_s: float | None) -> list[tuple[str,
     ax.plot(r.t, r.truth["mass_kg"], "k", lw=2, label="truth")
     ax.plot(r.t, est(r)[:, 0], "C0", label="PEA, supervised")
     ax.plot(r.t, est(r, sup=sup_off)[:, 0], "C0--", label="PEA, supervisor off")
+    ax.plot(r.t, est(r, "rls")[:, 0], "C2", label="RLS, supervised")
+    ax.plot(r.t, est(r, "rls", sup=sup_off)[:, 0], "C2--", label="RLS, supervisor off")
     ax.set_ylim(r.truth["mass_kg"][0] * 0.6, r.truth["mass_kg"][0] * 1.4)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("mass (kg)")
@@ -112,8 +114,8 @@ def _plots(outdir: Path, seed: int, duration_s: float | None) -> list[tuple[str,
     fig.tight_layout()
     fig.savefig(outdir / "fig7_brake_scale.png", dpi=80)
     plt.close(fig)
-    figs.append(("fig7_brake_scale.png", "Reported braking force x 1.75: supervised PEA against the same "
-                 "PEA with every supervisor criterion off (Fig. 7)."))
+    figs.append(("fig7_brake_scale.png", "Reported braking force x 1.75: supervised PEA and RLS against the "
+                 "same estimators with every supervisor criterion off (Fig. 7)."))
 
     # Fig. 12: condition number with and without fusion; supervisor activity.
     r = sim("lommel")

@@ -350,19 +350,19 @@ SCENARIOS: dict[str, ScenarioDef] = {
     s.name: s
     for s in (
         ScenarioDef("lommel", "Lommel hill loop: +30/-20/+15/-25 % hills three times, then the small hills "
-                    "twice (IV-B, Fig. 9); ~5 km, ~9 min", _lommel, hills=True),
+                    "twice (IV-B, Fig. 9); 5.3 km, 11-12 min", _lommel, hills=True),
         ScenarioDef("urban", "urban stop-and-go, 50 km/h, traffic lights, some heavy braking, gentle "
-                    "grades, corners; ~5 km, ~12 min", _urban),
+                    "grades, corners; 5.5-5.7 km, 11-15 min", _urban),
         ScenarioDef("rural", "rural road at 85-100 km/h, rolling hills up to 8 %, two villages, a junction; "
-                    "~12 km, ~10 min", _rural),
+                    "12.3-12.6 km, 9.5-10 min", _rural),
         ScenarioDef("motorway", "motorway at 115-130 km/h from on-ramp to off-ramp, a traffic slow-down or "
-                    "two, grades up to 4 %; ~24 km, ~13 min", _motorway),
+                    "two, grades up to 4 %; 25-26 km, 14-15.5 min", _motorway),
         ScenarioDef("washboard", "washboard approach then four passes of a humpback bridge on smooth tarmac "
-                    "(V-B, Fig. 13-14); ~3.5 km, ~6 min", _washboard, hills=True),
+                    "(V-B, Fig. 13-14); 4.2-4.3 km, 8 min", _washboard, hills=True),
         ScenarioDef("unmetalled", "out and back over tarmac, hard-packed dirt and gravel (V-B, Fig. 15); "
-                    "~5 km, ~9 min", _unmetalled),
+                    "4.9-5.7 km, 8.5-9.5 min", _unmetalled),
         ScenarioDef("payload-step", "mixed drive, +150 kg get in during a 2-minute stop (doors open), "
-                    "mixed drive again; ~8.5 km, ~13 min", _payload_step),
+                    "mixed drive again; 8.8 km, 11-12 min", _payload_step),
         ScenarioDef("custom", "a user-supplied --speed-trace on a --gradient-profile (or a flat road)",
                     _custom),
     )

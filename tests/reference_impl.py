@@ -208,12 +208,17 @@ class ReferenceEstimator:
         m = _clamp(mass, self.vehicle.mass_min_kg, self.vehicle.mass_max_kg)
         p2 = self.fref / m
         self.th[1] = self.thm = self.rls_th = p2
+        self.mm = self.nm = self.sm_var = 0.0
+        self.rls_i = 1.0
         self.rm_th[1] = p2
+        self.rm_p = [[self.rm_p[0][0], 0.0], [0.0, 1.0]]
         self.kf_x[1] = p2
         sd = math.sqrt(std * std + self.out.restored_std_widen_kg**2)
         self.km, self.kp = m, sd * sd
-        self.kf_p[1][1] = (p2 * sd / m) ** 2
+        self.kstarted = False
+        self.kf_p = [[self.kf_p[0][0], 0.0], [0.0, (p2 * sd / m) ** 2]]
         self.restored = True
+        self.adapted = self.ever_valid = False
         self.trust = (m, std)
         self.last[0], self.last[1] = m, sd
 
@@ -660,11 +665,9 @@ class ReferenceEstimator:
             if adapting:
                 self.adapted = True
             lam = -math.log(self.am) / h
-            sp0 = p2s * o.initial_mass_std_kg / veh.mass_kg
+            sp0 = p2s * math.sqrt(self.kp) / mass
             info = 1.0 / (sp0 * sp0) + self.mm / (lam * self.k * max(self.sm_var, 1e-6))
             mstd = mass * math.sqrt(1.0 / info) / p2s
-            if self.restored and not self.adapted:
-                mstd = math.sqrt(self.kp)
         elif is_pea:
             z = fref / p2s
             if adapting and _fin(z):

@@ -163,3 +163,18 @@ def test_availability_vector_must_match() -> None:
             OutputSettings(),
             np.ones(N_INPUTS - 1, bool),
         )
+
+
+@pytest.mark.parametrize("method", ["pea", "pea-series", "rls", "kf"])
+def test_restore_mid_drive_relearns_a_new_load(method: str) -> None:
+    """A door opened at standstill: the daemon re-seeds with the current mass as a prior (restore). The
+    status goes back to CONVERGING (not HELD on a stale VALID) and the new load is learnt from fresh data."""
+    e = make(method)
+    e.run(simulate(2000.0, 2.0, duration_s=60.0).signals)
+    before = e.step(simulate(2000.0, 2.0, duration_s=0.05).signals[0]).copy()
+    e.restore(float(before[0]), float(before[1]))
+    row = e.step(simulate(2300.0, 2.0, duration_s=0.05).signals[0]).copy()
+    assert row[4] == EstimateStatus.CONVERGING
+    out = e.run(simulate(2300.0, 2.0, duration_s=90.0).signals)
+    tol = 0.005 if method.startswith("pea") else 0.03
+    assert abs(out[-1, 0] - 2300.0) < tol * 2300.0, out[-1, 0]

@@ -98,19 +98,33 @@ def init_state(st: np.ndarray, pr: np.ndarray) -> None:
 
 @njit(cache=True)
 def restore(st: np.ndarray, pr: np.ndarray, mass: float, std: float) -> None:
-    """Seed every mass estimator with a persisted mass; its spread widened (the load may have changed)."""
+    """Seed every mass estimator with a persisted (or suspect) mass, its spread widened: the load may have
+    changed. The mass estimators' data memories are cleared (old data describe the old load), and the status
+    goes back to "restored, not yet confirmed" (CONVERGING) until adaptation confirms it."""
     m = min(max(mass, pr[L.P_MASS_MIN]), pr[L.P_MASS_MAX])
     p2 = pr[L.P_FREF] / m
     st[L.S_TH + 1] = p2
     st[L.S_THM] = p2
+    st[L.S_MM] = 0.0
+    st[L.S_NM] = 0.0
+    st[L.S_SM_VAR] = 0.0
     st[L.S_RLS_TH] = p2
+    st[L.S_RLS_I] = 1.0
     st[L.S_RM_TH + 1] = p2
+    st[L.S_RM_P + 1] = 0.0
+    st[L.S_RM_P + 2] = 0.0
+    st[L.S_RM_P + 3] = 1.0
     st[L.S_KF_X + 1] = p2
     sd = math.sqrt(std * std + pr[L.P_WIDEN_STD] ** 2)
     st[L.S_KM] = m
     st[L.S_KP] = sd * sd
+    st[L.S_KSTARTED] = 0.0
+    st[L.S_KF_P + 1] = 0.0
+    st[L.S_KF_P + 2] = 0.0
     st[L.S_KF_P + 3] = (p2 * sd / m) ** 2
     st[L.S_RESTORED] = 1.0
+    st[L.S_ADAPTED] = 0.0
+    st[L.S_EVER_VALID] = 0.0
     st[L.S_TRUST_M] = m
     st[L.S_TRUST_STD] = std
     st[L.S_HAVE_TRUST] = 1.0
@@ -380,12 +394,11 @@ def step(st: np.ndarray, pr: np.ndarray, x: np.ndarray, out: np.ndarray, work: n
         mass = fref / p2_src
         if adapting:
             st[L.S_ADAPTED] = 1.0
+        # (The prior is the initial or restored spread, kept in S_KP, which III-B does not otherwise use.)
         lam = -math.log(pr[L.P_AFF_SM]) / h
-        sp0 = p2_src * pr[L.P_INIT_STD] / pr[L.P_MASS_NOM]
+        sp0 = p2_src * math.sqrt(st[L.S_KP]) / mass
         info = 1.0 / (sp0 * sp0) + st[L.S_MM] / (lam * pr[L.P_K] * max(st[L.S_SM_VAR], 1e-6))
         mstd = mass * math.sqrt(1.0 / info) / p2_src
-        if st[L.S_RESTORED] > 0.5 and st[L.S_ADAPTED] < 0.5:
-            mstd = math.sqrt(st[L.S_KP])
     elif method <= L.M_PEA_SERIES:
         mass_filter(st, pr, fref / p2_src, adapting)
         mass = st[L.S_KM]

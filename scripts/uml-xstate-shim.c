@@ -15,7 +15,7 @@
  * Every other ptrace request goes to libc unchanged. UML's kernel side is single-threaded
  * (CONFIG_NR_CPUS=1), so the table needs no lock.
  * Checked: four guest threads each holding its own pattern in zmm1 (upper half) and zmm16
- * across millions of preemptions kept them intact.
+ * while being preempted by one another for 3 s kept them intact (about 25,000 checks each).
  * Not covered: the guest's signal frames, which UML also sizes for AVX, so an asynchronous signal
  * handler that itself used AVX-512 registers could clobber the upper state of the code it
  * interrupted. CPython's C-level handlers only set flags and write a byte to a file descriptor.

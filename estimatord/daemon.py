@@ -104,6 +104,8 @@ class DaemonOptions:
     channel: str | None = None  # overrides config.bus.channel
     interface: str | None = None  # overrides config.bus.interface
     #: Bus link polling and reconnect backoff (s, real time).
+    #: socketcan: read the socket at each tick rather than on every frame (see ManagedBus.rx_on_tick).
+    rx_on_tick: bool = True
     link_poll_s: float = 0.2
     backoff_max_s: float = 2.0
 
@@ -153,6 +155,7 @@ class Daemon:
         self.sim_time_s = 0.0
         self.stop_reason: str | None = None
         self._stop = asyncio.Event()
+        self._cpu0 = time.process_time()
         #: Set when READY has been sent (warm-up done, loop about to tick): the demo starts its drive then.
         self.ready_event = asyncio.Event()
         self._ticks_at_ping = -1
@@ -179,6 +182,7 @@ class Daemon:
             on_up=self._on_link_up,
             poll_s=self.options.link_poll_s,
             backoff_max_s=self.options.backoff_max_s,
+            rx_on_tick=self.options.rx_on_tick,
         )
 
     # ------------------------------------------------------------------------------------------ set-up --
@@ -385,6 +389,7 @@ class Daemon:
             max_ticks = round(self.options.duration_s / self.dt)
         ticker = self.ticker
         ticker.start()
+        self._cpu0 = time.process_time()
         while True:
             if self._stall_file is not None:
                 while self._stall_file.exists():
@@ -401,6 +406,7 @@ class Daemon:
                 return
 
     def _step(self, now: float) -> None:
+        self.bus.poll()  # socketcan: take the frames queued since the last tick (ManagedBus.rx_on_tick)
         inputs, row, events = self.pipeline.tick(now)
         self.inputs = inputs
         self.row = row
@@ -532,8 +538,8 @@ class Daemon:
                 "input_frame_fault", kind=kind, count=n, messages=worst, note="logged once per kind"
             )
 
-    def _on_frame(self, msg: can.Message) -> None:
-        self.decoder.decode(msg)
+    def _on_frame(self, msg: can.Message, now: float) -> None:
+        self.decoder.decode(msg, now)
 
     # ------------------------------------------------------------------------------------------- health --
     def _on_link_state(self, state: LinkState, reason: str) -> None:
@@ -595,8 +601,12 @@ class Daemon:
         lat = self.ticker.lateness.stats()
         cpu = self.cpu.stats()
         c = self.bus.counters
+        cpu_s = time.process_time() - self._cpu0
         return {
             "ticks": self.ticker.ticks,
+            # Whole process, all threads, since the loop started: decode, ticks, sends, logging.
+            "cpu_process_s": round(cpu_s, 3),
+            "cpu_us_per_tick": _r(cpu_s / self.ticker.ticks * 1e6, 1) if self.ticker.ticks else None,
             "overruns": self.ticker.overruns,
             "lateness_ms_p50": _r(lat.p50_s * 1e3, 3),
             "lateness_ms_p99": _r(lat.p99_s * 1e3, 3),

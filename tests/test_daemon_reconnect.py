@@ -62,7 +62,7 @@ def test_receive_send_degrade_resume(tmp_path: Path) -> None:
         mb = _SysfsVirtual(
             tmp_path,
             channel,
-            on_message=lambda m: got.append(m.arbitration_id),
+            on_message=lambda m, t: got.append(m.arbitration_id),
             log=get_logger(),
             on_state=lambda s, r: states.append((s, r)),
             on_up=lambda: ups.append(1),
@@ -121,7 +121,7 @@ def test_bus_off_error_frame_degrades(tmp_path: Path) -> None:
     _link(tmp_path, channel)
 
     async def main() -> ManagedBus:
-        mb = _SysfsVirtual(tmp_path, channel, on_message=lambda m: None, log=get_logger(), poll_s=0.02,
+        mb = _SysfsVirtual(tmp_path, channel, on_message=lambda m, t: None, log=get_logger(), poll_s=0.02,
                            backoff_min_s=0.01)
         task = asyncio.create_task(mb.run())
         await asyncio.wait_for(mb.up_event.wait(), 5)
@@ -146,7 +146,7 @@ def test_decoder_exception_does_not_stop_receiving(tmp_path: Path) -> None:
     _link(tmp_path, channel)
     seen: list[int] = []
 
-    def bad(m: can.Message) -> None:
+    def bad(m: can.Message, t: float) -> None:
         seen.append(m.arbitration_id)
         raise RuntimeError("decoder bug")
 

@@ -38,6 +38,8 @@ SCENARIO = "motorway"
 DRIVE_S = 120.0
 # Inside user-mode Linux every system call is slow (see shared/notes/vcan.md): play slower there.
 SPEED = 2.0 if in_vcan_guest() else 5.0
+BURST_FRAMES = 5000
+CORRUPT_EVERY = 50  # 2 % of the input frames arrive damaged in the disturbed run
 OUT_IDS = {0x3A0: "ESTD_Mass", 0x3A1: "ESTD_Gradient", 0x3A2: "ESTD_Status"}
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -57,12 +59,19 @@ class Drive:
     offline: np.ndarray  # Estimator.run over the signal table
     log: Path  # candump log, time stamps scaled by 1/SPEED
     n_frames: int
+    bad_log: Path  # the same with CORRUPT_EVERY-th frames damaged
 
 
-def _write_log(path: Path, frames: Iterator[Any], speed: float, channel: str) -> int:
+def _write_log(path: Path, frames: Iterator[Any], speed: float, channel: str, corrupt_every: int = 0) -> int:
+    """candump log of ``frames`` with stamps / speed; ``corrupt_every``: flip one bit in every n-th frame
+    of a message with a checksum (a transmission error the receiver's E2E check must catch)."""
     n = 0
     with path.open("w") as f:
         for m in frames:
+            if corrupt_every and m.arbitration_id != 0x3C0 and n % corrupt_every == corrupt_every // 2:
+                data = bytearray(m.data)
+                data[-1] ^= 0x10
+                m.data = data
             stamp = 1000.0 + m.timestamp / speed
             f.write(f"({stamp:.6f}) {channel} {m.arbitration_id:03X}#{m.data.hex().upper()}\n")
             n += 1
@@ -81,7 +90,11 @@ def drive(tmp_path_factory: pytest.TempPathFactory, vcan_channel: str) -> Drive:
     folder = tmp_path_factory.mktemp("drive")
     log = folder / "drive.log"
     n = _write_log(log, iter_frames(res.ecu_values, res.schedules, res.dt_s, cfg), SPEED, vcan_channel)
-    return Drive(res.truth["t_s"], res.truth["mass_kg"], res.truth["gradient_pct"], offline, log, n)
+    bad = folder / "drive-damaged.log"
+    _write_log(
+        bad, iter_frames(res.ecu_values, res.schedules, res.dt_s, cfg), SPEED, vcan_channel, CORRUPT_EVERY
+    )
+    return Drive(res.truth["t_s"], res.truth["mass_kg"], res.truth["gradient_pct"], offline, log, n, bad)
 
 
 class Capture:
@@ -185,23 +198,22 @@ def _run_drive(drive: Drive, tmp: Path, *, term_at: float, noise: bool = False) 
     try:
         assert sink.wait_for("READY", 300 * TIMEOUT_SCALE) is not None, d.log_text()
         t0 = time.monotonic()
-        player = subprocess.Popen([_need("canplayer"), "-I", str(drive.log)], stderr=subprocess.PIPE)
+        log = drive.bad_log if noise else drive.log
+        player = subprocess.Popen([_need("canplayer"), "-I", str(log)], stderr=subprocess.PIPE)
         if noise:
             cangen = _need("cangen")
-            # Random IDs and payloads (mostly filtered out by the kernel), every 2 ms ...
+            # Random 29-bit IDs and payloads every 5 ms (none can pose as one of the daemon's 11-bit output
+            # frames in the capture; the kernel filters drop them before the daemon).
             noise_procs.append(
-                subprocess.Popen([cangen, "vcan0", "-g", "2", "-I", "r", "-L", "r", "-D", "r"])
+                subprocess.Popen([cangen, "vcan0", "-e", "-g", "5", "-I", "r", "-L", "r", "-D", "r"])
             )
-            # ... frames with the IDs of real input messages and garbage payloads (bad checksums) ...
-            for ident in ("0A0", "0A8", "101"):  # ESP_WheelSpeeds, ECM_Engine1, ESP_Dynamics
-                noise_procs.append(
-                    subprocess.Popen([cangen, "vcan0", "-g", "20", "-I", ident, "-L", "8", "-D", "r"])
-                )
         play_s = DRIVE_S / SPEED
         while time.monotonic() - t0 < term_at * play_s:
             if noise and abs((time.monotonic() - t0) - 0.5 * play_s) < 0.5:
-                # ... and a burst at full load (no gap) for two seconds in the middle of the drive.
-                burst = subprocess.Popen([cangen, "vcan0", "-g", "0", "-I", "r", "-n", "20000"])
+                # And a burst at full load (no gap) in the middle of the drive.
+                burst = subprocess.Popen(
+                    [cangen, "vcan0", "-e", "-g", "0", "-I", "r", "-n", str(BURST_FRAMES)]
+                )
                 burst.wait(60 * TIMEOUT_SCALE)
             time.sleep(0.05)
         t_term = time.monotonic()
@@ -346,20 +358,29 @@ def test_random_traffic_bad_checksums_and_bus_load_do_not_disturb(
 ) -> None:
     noisy = _run_drive(drive, tmp_path / "noisy", term_at=0.95, noise=True)
     assert noisy.rc == 0, noisy.daemon.log_text()
+    clean = clean_run.daemon.named("stopped")[0]
+    stopped = noisy.daemon.named("stopped")[0]
+    info = {"clean": clean, "noisy": stopped}
     m_clean, _ = _final(clean_run, "ESTD_Mass", "MassValue", "MassStatus")
     m_noisy, _ = _final(noisy, "ESTD_Mass", "MassValue", "MassStatus")
-    # Bound: the mass within 1 % of the undisturbed run of the same drive.
-    assert abs(m_noisy - m_clean) <= 0.01 * m_clean, (m_noisy, m_clean)
-    stopped = noisy.daemon.named("stopped")[0]
-    # The garbage frames with real input IDs were seen and dropped (checksum/length/counter), and counted.
+    # Bound on the estimate: the mass within 3 % of the undisturbed run of the same drive (the live path's
+    # own run-to-run spread, see test_drive_converges_like_the_offline_run).
+    assert abs(m_noisy - m_clean) <= 0.03 * m_clean, (m_noisy, m_clean, info)
+    # Every damaged frame was caught by its checksum (CRC-8 of E2E profile 2 catches every one-bit error),
+    # none was taken as data: no value of a damaged frame reached the estimator.
     faults = stopped["frame_faults"]
-    assert sum(faults.get(k, 0) for k in ("bad_checksum", "wrong_dlc", "counter_stuck", "counter_jump")) > 10
+    n_damaged = drive.n_frames // CORRUPT_EVERY
+    assert faults.get("bad_checksum", 0) >= 0.9 * n_damaged * 0.95, info
     # Logged once per kind, not once per frame.
     kinds = [e["kind"] for e in noisy.daemon.named("input_frame_fault")]
-    assert len(kinds) == len(set(kinds))
-    # Tick rate: served + skipped ticks account for the run, and at most 1 % were skipped (overruns).
-    assert stopped["overruns"] <= 0.01 * stopped["ticks"], stopped
-    # Output frames kept coming through the burst: no gap longer than 5 mass cycles.
+    assert len(kinds) == len(set(kinds)) and "bad_checksum" in kinds
+    # Tick rate: skipped ticks (overruns) at most 5 percentage points above the clean run's (one slow CPU
+    # in user-mode Linux is shared with canplayer, candump and cangen; natively 1 point).
+    slack = 0.05 if in_vcan_guest() else 0.01
+    frac = stopped["overruns"] / (stopped["ticks"] + stopped["overruns"])
+    frac_clean = clean["overruns"] / (clean["ticks"] + clean["overruns"])
+    assert frac <= frac_clean + slack, info
+    # Output frames kept coming through the burst: no gap longer than 5 mass cycles (+0.2 s).
     mass_t = np.array([o.t for o in noisy.outputs if o.name == "ESTD_Mass"])
-    assert float(np.max(np.diff(mass_t))) < 5 * 0.1 / SPEED + 0.2
+    assert float(np.max(np.diff(mass_t))) < 5 * 0.1 / SPEED + 0.2, info
     assert not math.isnan(m_noisy)

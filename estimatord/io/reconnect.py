@@ -129,7 +129,7 @@ class ManagedBus:
         *,
         channel: str,
         interface: str,
-        on_message: Callable[[can.Message], None],
+        on_message: Callable[[can.Message, float], None],
         log: Any,
         on_state: Callable[[LinkState, str], None] | None = None,
         on_up: Callable[[], None] | None = None,
@@ -137,6 +137,7 @@ class ManagedBus:
         backoff_min_s: float = 0.1,
         backoff_max_s: float = 2.0,
         sysfs_root: Path = Path("/sys/class/net"),
+        rx_on_tick: bool = False,
     ) -> None:
         self._open_bus = open_bus
         self.channel = channel
@@ -159,6 +160,11 @@ class ManagedBus:
         self._notifier: can.Notifier | None = None
         self._ifindex: int | None = None
         self._raw: socket.socket | None = None
+        #: Read a socketcan socket only when the owner calls :meth:`poll` (once per control tick) instead of
+        #: waking the event loop for every frame: the estimator only looks at the inputs at its ticks, so
+        #: the values are the same; arrival stamps are late by at most one tick (against message timeouts
+        #: of several cycles), and the loop wakes at the tick rate instead of the frame rate.
+        self.rx_on_tick = rx_on_tick
         self._stopped = False
         self.up_event = asyncio.Event()
         self.last_rx_monotonic: float = 0.0
@@ -263,7 +269,7 @@ class ManagedBus:
             # data per frame: ten times the cost of one recv() inside user-mode Linux, three times natively.
             raw.setblocking(False)
             self._raw = raw
-        if fd >= 0:
+        if fd >= 0 and not (self.rx_on_tick and self._raw is not None):
             loop.add_reader(fd, self._drain_raw if self._raw is not None else self._drain)
             self._fd = fd
         else:
@@ -308,22 +314,31 @@ class ManagedBus:
         bus = self.bus
         if bus is None:
             return
+        now = time.monotonic()
         try:
             for _ in range(256):
                 msg = bus.recv(0)
                 if msg is None:
                     return
-                self._deliver(msg)
+                self._deliver(msg, now)
         except (can.CanError, OSError, ValueError) as exc:
             self._on_rx_error(exc)
 
-    def _drain_raw(self) -> None:
+    def poll(self) -> None:
+        """Receive what is queued (``rx_on_tick`` mode; a no-op otherwise: frames arrive by themselves)."""
+        if self.rx_on_tick and self._raw is not None:
+            self._drain_raw(limit=4096)
+
+    def _drain_raw(self, limit: int = 256) -> None:
         sock = self._raw
         if sock is None:
             return
         channel = self.channel
+        # One clock read per wake-up, not per frame (a system call each inside user-mode Linux): every frame
+        # of the batch had arrived by then. Received frames carry this monotonic time as their timestamp.
+        now = time.monotonic()
         try:
-            for _ in range(256):
+            for _ in range(limit):
                 try:
                     data = sock.recv(16)
                 except BlockingIOError:
@@ -333,7 +348,7 @@ class ManagedBus:
                 ident, dlc, payload = _FRAME.unpack(data)
                 wide = ident & (CAN_EFF_FLAG | CAN_ERR_FLAG)  # error frames carry their class in 29 bits
                 msg = can.Message(
-                    timestamp=time.time(),
+                    timestamp=now,
                     arbitration_id=ident & (CAN_EFF_MASK if wide else CAN_SFF_MASK),
                     is_extended_id=bool(ident & CAN_EFF_FLAG),
                     is_remote_frame=bool(ident & CAN_RTR_FLAG),
@@ -343,11 +358,11 @@ class ManagedBus:
                     channel=channel,
                     check=False,
                 )
-                self._deliver(msg)
+                self._deliver(msg, now)
         except OSError as exc:
             self._on_rx_error(exc)
 
-    def _deliver(self, msg: can.Message) -> None:
+    def _deliver(self, msg: can.Message, now: float | None = None) -> None:
         if msg.is_error_frame:
             self.counters.rx_error_frames += 1
             if msg.arbitration_id & CAN_ERR_BUSOFF:
@@ -355,9 +370,10 @@ class ManagedBus:
                 self._mark_fault("controller reported bus-off")
             return
         self.counters.rx_frames += 1
-        self.last_rx_monotonic = time.monotonic()
+        t = time.monotonic() if now is None else now
+        self.last_rx_monotonic = t
         try:
-            self._on_message(msg)
+            self._on_message(msg, t)
         except Exception as exc:  # the decoder must not raise; if it does, the loop still must not stop
             self.counters.extra["decode_exceptions"] = self.counters.extra.get("decode_exceptions", 0) + 1
             if self.counters.extra["decode_exceptions"] == 1:

@@ -69,9 +69,10 @@ def main(argv: list[str] | None = None) -> int:
         )
 
         replay_file(0, str(logs[0]), None, None, None)  # warm numba's cache in this process
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         r = replay_file(0, str(logs[0]), None, str(folder / "one.csv"), None)
         one = time.perf_counter() - t0
+        one_cpu = time.process_time() - c0
         one_h = float(r.summary["duration_s"]) / 3600.0
         fig = {
             "format": args.format,
@@ -81,6 +82,8 @@ def main(argv: list[str] | None = None) -> int:
             "cores": os.cpu_count(),
             "one_file": {
                 "wall_s": round(one, 3),
+                "cpu_s": round(one_cpu, 3),
+                "driven_h_per_cpu_s": round(one_h / one_cpu, 4),
                 "driven_h_per_s": round(one_h / one, 4),
                 "x_real_time": round(one_h * 3600.0 / one, 1),
                 "frames_per_s": round(r.summary["frames"] / one),
@@ -96,14 +99,19 @@ def main(argv: list[str] | None = None) -> int:
                 config=None,
                 estimator=None,
             )
-            t0 = time.perf_counter()
+            t0, u0 = time.perf_counter(), os.times()
             rc = run_logs(ns, out=io.StringIO(), err=sys.stderr)
             wall = time.perf_counter() - t0
+            u1 = os.times()
+            # This process and its (finished) worker processes: the load-independent cost.
+            cpu = (u1.user - u0.user) + (u1.system - u0.system)
+            cpu += (u1.children_user - u0.children_user) + (u1.children_system - u0.children_system)
             hours = len(logs) * args.duration_s / 3600.0
             fig[label] = {
                 "workers": j,
                 "rc": rc,
                 "wall_s": round(wall, 3),
+                "cpu_s": round(cpu, 3),
                 "driven_h_per_s": round(hours / wall, 4),
                 "x_real_time": round(hours * 3600 / wall, 1),
             }

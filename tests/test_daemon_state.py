@@ -1,0 +1,229 @@
+"""Learned state through the real daemon (in-process, python-can's virtual bus, no vcan needed):
+restored only when it belongs to this vehicle and is sane, and said so on the bus; a corrupt, truncated or
+foreign file is ignored with a log line and flagged on the status frame; two daemons on one state file never
+run together; a door opening at standstill makes the mass a prior again."""
+
+from __future__ import annotations
+
+import asyncio
+import io
+import json
+import math
+import subprocess
+import sys
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import can
+import numpy as np
+import pytest
+import structlog
+
+from estimatord.config import Config, load_config
+from estimatord.core.types import IN_DOOR_OPEN, IN_GEAR, IN_IGNITION, IN_V, N_INPUTS, EstimateStatus
+from estimatord.daemon import EXIT_ALREADY_RUNNING, EXIT_OK, Daemon, DaemonOptions
+from estimatord.io.codec import OutputDecoder
+from estimatord.io.notify import SystemdNotifier
+from estimatord.io.player import play_signals
+from estimatord.io.state import LearnedState, encode_state, load_state, save_state
+from estimatord.logging_setup import configure_logging, get_logger
+
+
+@pytest.fixture(scope="module")
+def cfg() -> Config:
+    return load_config(None)
+
+
+@pytest.fixture(autouse=True)
+def _reset_logging() -> Iterator[None]:
+    yield
+    structlog.reset_defaults()
+
+
+class Run:
+    def __init__(self) -> None:
+        self.rc: int | None = None
+        self.events: list[dict[str, Any]] = []
+        self.outputs: list[tuple[str, dict[str, float]]] = []
+
+
+def run_daemon(
+    cfg: Config,
+    state_file: Path,
+    seconds: float,
+    signals: np.ndarray | None = None,
+    speed: float = 5.0,
+) -> Run:
+    """The daemon for ``seconds`` of estimator time at ``speed``x, optionally fed a signal table."""
+    buf = io.StringIO()
+    configure_logging("json", "debug", stream=buf)
+    channel = f"st-{uuid.uuid4().hex[:8]}"
+    run = Run()
+
+    async def main() -> None:
+        opts = DaemonOptions(
+            state_file=state_file,
+            time_scale=speed,
+            duration_s=seconds,
+            interface="virtual",
+            channel=channel,
+            notifier=SystemdNotifier(env={}),
+            install_signal_handlers=False,
+        )
+        d = Daemon(cfg, opts, get_logger("estimatord.daemon"))
+        listen = can.Bus(interface="virtual", channel=channel)
+        player = can.Bus(interface="virtual", channel=channel)
+        dec = OutputDecoder(cfg)
+
+        def on_msg(m: can.Message) -> None:
+            role = dec.decode(m)
+            if role is not None:
+                vals = dec.latest(role)
+                assert vals is not None
+                run.outputs.append((role, vals))
+
+        notifier = can.Notifier(listen, [on_msg], loop=asyncio.get_running_loop())
+
+        def send(m: can.Message) -> bool:
+            player.send(m)
+            return True
+
+        async def feed() -> None:
+            if signals is None:
+                return
+            await d.ready_event.wait()
+            await play_signals(cfg, send, signals, 0.01, speed=speed)
+
+        feeder = asyncio.create_task(feed())
+        try:
+            run.rc = await d.run()
+        finally:
+            feeder.cancel()
+            await asyncio.gather(feeder, return_exceptions=True)
+            await asyncio.sleep(0.05)
+            notifier.stop()
+            listen.shutdown()
+            player.shutdown()
+
+    asyncio.run(main())
+    run.events = [json.loads(x) for x in buf.getvalue().splitlines() if x.startswith("{")]
+    return run
+
+
+def named(run: Run, event: str) -> list[dict[str, Any]]:
+    return [e for e in run.events if e.get("event") == event]
+
+
+def frames(run: Run, role: str) -> list[dict[str, float]]:
+    return [v for r, v in run.outputs if r == role]
+
+
+def _state(cfg: Config, mass: float = 2150.0, std: float = 20.0, fp: str | None = None) -> LearnedState:
+    return LearnedState(mass, std, fp or cfg.fingerprint(), saved_at_unix=1.7e9, adapted_s=100.0)
+
+
+def test_valid_state_is_restored_and_said_so_on_the_bus(cfg: Config, tmp_path: Path) -> None:
+    p = tmp_path / "state.json"
+    save_state(p, _state(cfg))
+    run = run_daemon(cfg, p, 1.0)
+    assert run.rc == EXIT_OK
+    ev = named(run, "state_restored")
+    assert ev and ev[0]["mass_kg"] == 2150.0
+    mass = frames(run, "mass")
+    assert len(mass) >= 5
+    assert all(m["restored"] == 1.0 for m in mass)
+    assert abs(mass[0]["value"] - 2150.0) < 0.2
+    # The spread is widened (the load may have changed while parked): sqrt(20² + widen²).
+    widen = cfg.output.restored_std_widen_kg
+    assert mass[0]["std"] == pytest.approx(math.hypot(20.0, widen), abs=1.0)
+    status = frames(run, "status")
+    assert status and all(s["state_restore_failed"] == 0.0 for s in status)
+    # Shut down with a trusted mass: persisted again (same value: nothing was learned without traffic).
+    again = load_state(p, fingerprint=cfg.fingerprint(), mass_min_kg=1400, mass_max_kg=3000)
+    assert again.state is not None and again.state.mass_kg == pytest.approx(2150.0)
+
+
+@pytest.mark.parametrize("damage", ["garbage", "truncated", "foreign", "insane_mass", "insane_std", "empty"])
+def test_damaged_state_is_ignored_with_a_log_line(cfg: Config, tmp_path: Path, damage: str) -> None:
+    p = tmp_path / "state.json"
+    good = encode_state(_state(cfg))
+    if damage == "garbage":
+        p.write_bytes(bytes(range(256)) * 3)
+    elif damage == "truncated":
+        p.write_bytes(good[: len(good) // 2])
+    elif damage == "foreign":
+        save_state(p, _state(cfg, fp="0" * 64))
+    elif damage == "insane_mass":
+        save_state(p, _state(cfg, mass=9000.0))  # outside vehicle.mass_min_kg..mass_max_kg
+    elif damage == "insane_std":
+        save_state(p, _state(cfg, std=1e6))  # wider than the initial spread: carries no information
+    else:
+        p.write_bytes(b"")
+    before = p.read_bytes()
+    run = run_daemon(cfg, p, 0.6)
+    assert run.rc == EXIT_OK
+    ev = named(run, "state_ignored")
+    assert ev and ev[0]["problem"], run.events
+    assert not named(run, "state_restored")
+    mass = frames(run, "mass")
+    assert mass and all(m["restored"] == 0.0 for m in mass)
+    assert mass[0]["value"] == pytest.approx(cfg.vehicle.mass_kg, abs=0.2)  # nominal
+    assert mass[0]["status"] in (EstimateStatus.INIT, EstimateStatus.INVALID)
+    status = frames(run, "status")
+    assert status and all(s["state_restore_failed"] == 1.0 for s in status)
+    # Nothing trusted was learned, so the damaged file was left as it was (evidence for a post-mortem).
+    assert p.read_bytes() == before
+
+
+def test_two_starts_at_once_never_corrupt_the_file(cfg: Config, tmp_path: Path) -> None:
+    p = tmp_path / "state.json"
+    save_state(p, _state(cfg))
+    channel = f"st-{uuid.uuid4().hex[:8]}"
+    cmd = [
+        sys.executable,
+        "-m",
+        "estimatord",
+        "run",
+        "--interface",
+        "virtual",
+        "--channel",
+        channel,
+        "--state-file",
+        str(p),
+        "--log-format",
+        "json",
+        "--duration",
+        "2",
+    ]
+    procs = [
+        subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)
+    ]
+    results = [pr.communicate(timeout=300) for pr in procs]
+    codes = sorted(pr.returncode for pr in procs)
+    assert codes == [EXIT_OK, EXIT_ALREADY_RUNNING], results
+    loser = next(out for (out, _), pr in zip(results, procs, strict=True) if pr.returncode == 3)
+    assert "already_running" in loser
+    res = load_state(p, fingerprint=cfg.fingerprint(), mass_min_kg=1400, mass_max_kg=3000)
+    assert res.state is not None and res.state.mass_kg == pytest.approx(2150.0)
+    assert not [x for x in tmp_path.iterdir() if x.name.endswith(".tmp")]
+
+
+def test_door_opening_at_standstill_makes_the_mass_suspect(cfg: Config, tmp_path: Path) -> None:
+    p = tmp_path / "state.json"
+    save_state(p, _state(cfg))
+    n = 300  # 3 s at 100 Hz: parked, ignition on, a door opens at 1.5 s
+    sig = np.full((n, N_INPUTS), np.nan)
+    sig[:, IN_V] = 0.0
+    sig[:, IN_GEAR] = 0.0
+    sig[:, IN_IGNITION] = 1.0
+    sig[:, IN_DOOR_OPEN] = 0.0
+    sig[150:, IN_DOOR_OPEN] = 1.0
+    run = run_daemon(cfg, p, 3.0, signals=sig, speed=3.0)
+    assert run.rc == EXIT_OK
+    ev = named(run, "mass_suspect")
+    assert ev and "door" in ev[0]["reason"], [e["event"] for e in run.events]
+    std_before = frames(run, "mass")[0]["std"]
+    assert ev[0]["std_kg"] > std_before  # widened again
+    assert frames(run, "mass")[-1]["restored"] == 1.0

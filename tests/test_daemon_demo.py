@@ -1,0 +1,59 @@
+"""``estimatord demo`` end to end (short drive, fast, python-can's virtual bus): the real daemon estimates
+from the simulator's traffic, the display node decodes the broadcast, a summary closes the run."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+
+def test_demo_runs_and_summarises() -> None:
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "estimatord",
+            "demo",
+            "--scenario",
+            "motorway",
+            "--duration",
+            "40",
+            "--speed",
+            "20",
+            "--bus",
+            "virtual",
+            "--seed",
+            "2",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert res.returncode == 0, res.stdout + res.stderr
+    out = res.stdout
+    assert "scenario 'motorway'" in out and "virtual" in out
+    # Live lines (not a terminal here: one every 15 s of drive) with true and estimated values.
+    live = [line for line in out.splitlines() if line.startswith("t ") and "mass true" in line]
+    assert len(live) >= 2
+    assert "est" in live[-1] and "—" not in live[-1].split("│")[1]  # an estimate was on the bus
+    assert "summary of 'motorway'" in out
+    assert "ticks" in out and "frames in" in out
+
+
+def test_demo_lists_scenarios() -> None:
+    res = subprocess.run(
+        [sys.executable, "-m", "estimatord", "demo", "--list"], capture_output=True, text=True, timeout=120
+    )
+    assert res.returncode == 0
+    names = [line.split()[0] for line in res.stdout.splitlines() if line.strip()]
+    assert "rural" in names and "custom" not in names
+
+
+def test_demo_unknown_scenario() -> None:
+    res = subprocess.run(
+        [sys.executable, "-m", "estimatord", "demo", "--scenario", "nowhere", "--bus", "virtual"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 2 and "nowhere" in res.stderr

@@ -163,6 +163,7 @@ class Daemon:
         self._stall_file = Path(os.environ[STALL_ENV]) if os.environ.get(STALL_ENV) else None
         self._lock: InstanceLock | None = None
         self._available = np.asarray(config.available, dtype=bool)
+        self._bad_inputs = np.zeros(N_INPUTS, dtype=bool)
         self._last_saved: tuple[float, float] | None = None
         self._decoder_faults_at_status = 0
         self._overruns_at_status = 0
@@ -441,9 +442,12 @@ class Daemon:
                 gradient_pct=_r(row[R_GRAD], 2),
             )
             self._last_status_mass, self._last_status_grad = ms, gs
-        invalid = tuple(
-            INPUT_NAMES[i] for i in range(N_INPUTS) if self._available[i] and not math.isfinite(inputs[i])
-        )
+        # Names only when the set changes (a numpy mask per tick is cheap; a Python loop over 22 is not).
+        bad = self._available & ~np.isfinite(inputs)
+        if np.array_equal(bad, self._bad_inputs):
+            return
+        self._bad_inputs = bad
+        invalid = tuple(INPUT_NAMES[i] for i in np.flatnonzero(bad))
         if invalid != self.health.invalid_inputs:
             if invalid:
                 self.log.info("inputs_invalid", inputs=list(invalid))

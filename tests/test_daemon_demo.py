@@ -6,6 +6,8 @@ from __future__ import annotations
 import subprocess
 import sys
 
+from conftest import TIMEOUT_SCALE
+
 
 def test_demo_runs_and_summarises() -> None:
     res = subprocess.run(
@@ -27,7 +29,7 @@ def test_demo_runs_and_summarises() -> None:
         ],
         capture_output=True,
         text=True,
-        timeout=600,
+        timeout=600 * TIMEOUT_SCALE,
     )
     assert res.returncode == 0, res.stdout + res.stderr
     out = res.stdout
@@ -42,7 +44,10 @@ def test_demo_runs_and_summarises() -> None:
 
 def test_demo_lists_scenarios() -> None:
     res = subprocess.run(
-        [sys.executable, "-m", "estimatord", "demo", "--list"], capture_output=True, text=True, timeout=120
+        [sys.executable, "-m", "estimatord", "demo", "--list"],
+        capture_output=True,
+        text=True,
+        timeout=120 * TIMEOUT_SCALE,
     )
     assert res.returncode == 0
     names = [line.split()[0] for line in res.stdout.splitlines() if line.strip()]
@@ -54,6 +59,6 @@ def test_demo_unknown_scenario() -> None:
         [sys.executable, "-m", "estimatord", "demo", "--scenario", "nowhere", "--bus", "virtual"],
         capture_output=True,
         text=True,
-        timeout=300,
+        timeout=300 * TIMEOUT_SCALE,
     )
     assert res.returncode == 2 and "nowhere" in res.stderr

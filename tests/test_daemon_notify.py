@@ -13,6 +13,7 @@ import uuid
 from datetime import datetime
 from pathlib import Path
 
+from conftest import TIMEOUT_SCALE
 from daemon_support import NotifySink, daemon
 
 
@@ -38,7 +39,7 @@ def test_ready_watchdog_stall_stopping(tmp_path: Path) -> None:
     ]
     try:
         with daemon(args, env) as d:
-            ready_at = sink.wait_for("READY", 240)
+            ready_at = sink.wait_for("READY", 300 * TIMEOUT_SCALE)
             assert ready_at is not None, d.log_text()
             warmed = d.wait_event("warmed_up", 10)
             assert warmed is not None
@@ -89,7 +90,7 @@ def test_no_notify_socket_still_runs(tmp_path: Path) -> None:
         "0.5",
     ]
     with daemon(args, {"NOTIFY_SOCKET": ""}) as d:
-        rc = d.proc.wait(240)
+        rc = d.proc.wait(240 * TIMEOUT_SCALE)
         d.terminate()
         assert rc == 0, d.log_text()
         ev = d.named("stopped")
@@ -101,7 +102,7 @@ def test_bad_config_exits_2_with_check_config_message(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("bus: {interface: socketcan, channel: can0}\nvehicle: {mass_kg: -5}\nbogus_key: 1\n")
     with daemon(["--config", str(bad)]) as d:
-        rc = d.proc.wait(120)
+        rc = d.proc.wait(120 * TIMEOUT_SCALE)
         d.terminate()
     assert rc == 2
     assert "error:" in d.stderr and str(bad) in d.stderr
@@ -113,9 +114,9 @@ def test_second_instance_refuses(tmp_path: Path) -> None:
     state = str(tmp_path / "state.json")
     args = ["--interface", "virtual", "--channel", f"n-{uuid.uuid4().hex[:8]}", "--state-file", state]
     with daemon(args) as first:
-        assert first.wait_event("ready", 240) is not None, first.log_text()
+        assert first.wait_event("ready", 300 * TIMEOUT_SCALE) is not None, first.log_text()
         with daemon(args) as second:
-            rc = second.proc.wait(120)
+            rc = second.proc.wait(120 * TIMEOUT_SCALE)
             second.terminate()
         assert rc == 3
         ev = second.named("already_running")

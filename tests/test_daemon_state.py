@@ -20,6 +20,7 @@ import can
 import numpy as np
 import pytest
 import structlog
+from conftest import TIMEOUT_SCALE
 
 from estimatord.config import Config, load_config
 from estimatord.core.types import IN_DOOR_OPEN, IN_GEAR, IN_IGNITION, IN_V, N_INPUTS, EstimateStatus
@@ -200,7 +201,7 @@ def test_two_starts_at_once_never_corrupt_the_file(cfg: Config, tmp_path: Path) 
     procs = [
         subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)
     ]
-    results = [pr.communicate(timeout=300) for pr in procs]
+    results = [pr.communicate(timeout=300 * TIMEOUT_SCALE) for pr in procs]
     codes = sorted(pr.returncode for pr in procs)
     assert codes == [EXIT_OK, EXIT_ALREADY_RUNNING], results
     loser = next(out for (out, _), pr in zip(results, procs, strict=True) if pr.returncode == 3)

@@ -163,12 +163,17 @@ class TickPipeline:
         chunk: int = 1 << 15,
         on_progress: Callable[[int], None] | None = None,
         t0: float | None = None,
+        stamp: str = "arrival",
     ) -> ReplayResult:
         """Run the pipeline over recorded frames (see the module docstring).
 
         If iterating ``frames`` raises (a truncated or garbled log), the estimates up to that point are kept:
-        the result holds them and the exception in ``error``; nothing is raised."""
-        col = ReplayCollector(self, chunk=chunk, t0=t0)
+        the result holds them and the exception in ``error``; nothing is raised.
+
+        ``stamp``: the arrival time the decoder sees for a frame: ``"arrival"`` its recorded time (a receiver
+        that stamps every frame as it comes), ``"tick"`` the time of the tick that first follows it (a
+        receiver that drains its socket once per tick and stamps the batch with that time)."""
+        col = ReplayCollector(self, chunk=chunk, t0=t0, stamp=stamp)
         error: Exception | None = None
         n = 0
         try:
@@ -187,7 +192,12 @@ class TickPipeline:
 class ReplayCollector:
     """The replay state machine: frames in, ticks out, batched through the estimator's kernel."""
 
-    def __init__(self, pipe: TickPipeline, chunk: int = 1 << 15, t0: float | None = None) -> None:
+    def __init__(
+        self, pipe: TickPipeline, chunk: int = 1 << 15, t0: float | None = None, stamp: str = "arrival"
+    ) -> None:
+        if stamp not in ("arrival", "tick"):
+            raise ValueError(f"stamp must be 'arrival' or 'tick', not {stamp!r}")
+        self.stamp_at_tick = stamp == "tick"
         self.pipe = pipe
         self.dt = pipe.dt
         self.chunk = max(int(chunk), 1)
@@ -226,7 +236,8 @@ class ReplayCollector:
         # decoded before that tick).
         while self.next_us < us:
             self._tick()
-        self.pipe.decoder.decode(msg, now=us * 1e-6)
+        # Drained at the next tick: frames after tick k-1 up to and including tick k carry tick k's time.
+        self.pipe.decoder.decode(msg, now=(self.next_us if self.stamp_at_tick else us) * 1e-6)
         self.frames += 1
 
     def _tick(self) -> None:

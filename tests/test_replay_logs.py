@@ -290,3 +290,23 @@ def test_empty_log_is_an_error(tmp_path: Path) -> None:
     with pytest.raises(LogFormatError, match="no CAN frames"):
         list(read_log(p))
     assert cli_main(["replay", str(p), "--out", str(tmp_path / "e.csv")]) == 1
+
+
+def test_tick_stamping_equals_a_receiver_that_drains_once_per_tick(
+    config: Config, frames: list[can.Message]
+) -> None:
+    """stamp="tick": the same numbers as a live loop that reads its socket once per tick and stamps the
+    batch with the tick's time (TickPipeline.tick after draining)."""
+    fr = frames[:8000]
+    res = TickPipeline(config).replay(fr, stamp="tick")
+    live = TickPipeline(config)
+    t0 = fr[0].timestamp
+    rows, i, k = [], 0, 0
+    last = round((fr[-1].timestamp - t0) * 1e6)
+    while k * 10_000 <= last:
+        while i < len(fr) and round((fr[i].timestamp - t0) * 1e6) <= k * 10_000:
+            live.decoder.decode(fr[i], now=k * 0.01)
+            i += 1
+        rows.append(live.tick(k * 0.01)[1].copy())
+        k += 1
+    assert _equal_nan(res.rows, np.array(rows))

@@ -35,6 +35,10 @@ RESTORE_CONFIRM_S: Final = 20.0
 #: Below this speed the vehicle counts as standing (a door opening then may change the payload).
 STANDSTILL_MPS: Final = 0.5
 
+#: How the live daemon stamps a received frame ("arrival": as it comes; "tick": the time of the tick that
+#: drains it). The log replay uses the same by default, so that its result is what the daemon would send.
+LIVE_FRAME_STAMP: Final = "arrival"
+
 # Columns of an estimator row (OUTPUT_COLUMNS[1:]).
 R_MASS, R_MASS_STD, R_GRAD, R_GRAD_STD, R_MASS_STATUS, R_GRAD_STATUS, R_REASONS, R_COND = range(8)
 N_ROW: Final = 8

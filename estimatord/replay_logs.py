@@ -202,7 +202,7 @@ def replay_file(
     ``estimator.method`` (``--estimator``)."""
     from estimatord.config import load_config
     from estimatord.io.logs import LogFormatError, LogReader
-    from estimatord.pipeline import TickPipeline
+    from estimatord.pipeline import LIVE_FRAME_STAMP, TickPipeline
 
     wall0 = time.perf_counter()
     config = load_config(config_path)
@@ -227,7 +227,7 @@ def replay_file(
             on_progress(index, prog.fraction, col_t)
 
     pipe_t = [0.0]
-    res = pipe.replay(_timed(reader, pipe_t), on_progress=tick_progress)
+    res = pipe.replay(_timed(reader, pipe_t), on_progress=tick_progress, stamp=LIVE_FRAME_STAMP)
     error = None
     if res.error is not None:
         if not isinstance(res.error, LogFormatError):

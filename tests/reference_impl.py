@@ -181,6 +181,9 @@ class ReferenceEstimator:
         self.mg = self.ng = 0.0
         self.thg = p1
         self.mm = self.nm = 0.0
+        self.ms = [[0.0] * 3 for _ in range(3)]
+        self.ns = [0.0] * 3
+        self.ths = [0.0, 0.0, 0.0]
         self.thm = p2
         self.sm_var = 0.0
         self.km = self.vehicle.mass_kg
@@ -209,6 +212,9 @@ class ReferenceEstimator:
         p2 = self.fref / m
         self.th[1] = self.thm = self.rls_th = p2
         self.mm = self.nm = self.sm_var = 0.0
+        self.ms = [[0.0] * 3 for _ in range(3)]
+        self.ns = [0.0] * 3
+        self.ths[1] = 0.0
         self.rls_i = 1.0
         self.rm_th[1] = p2
         self.rm_p = [[self.rm_p[0][0], 0.0], [0.0, 1.0]]
@@ -409,27 +415,33 @@ class ReferenceEstimator:
             self.N[i] += g * phi[i] * kap
 
     def update_law(self, obs: list[float]) -> None:
-        """Eq. 9 + 11a, semi-implicit (backward Euler with the finite-time weight frozen)."""
+        """Eq. 9 + 11a on the coupled regressor."""
+        sol = self.implicit_step(self.M, self.N, self.th, self.gam, obs)
+        if sol is not None:
+            self.th = sol
+
+    def implicit_step(
+        self, M: list[list[float]], N: list[float], th: list[float], gam: list[float], obs: list[float]
+    ) -> list[float] | None:
+        """Semi-implicit step of eq. 9 + 11a (backward Euler with the finite-time weight frozen)."""
         e = self.est
-        M, N, th = self.M, self.N, self.th
         err = [sum(M[i][j] * th[j] for j in range(3)) - N[i] for i in range(3)]
         den = math.sqrt(sum(q * q for q in err)) + e.finite_time_epsilon
         c = e.omega2 + (e.omega1 / den if den > 0.0 else 0.0)
         mo = [[M[i][j] * self.om[j] for j in range(3)] for i in range(3)]
         h = self.h
-        rhs = [
-            th[i] + h * self.gam[i] * (c * sum(mo[i][j] * N[j] for j in range(3)) + obs[i]) for i in range(3)
-        ]
+        rhs = [th[i] + h * gam[i] * (c * sum(mo[i][j] * N[j] for j in range(3)) + obs[i]) for i in range(3)]
         a = [
             [
-                (1.0 if i == j else 0.0) + h * self.gam[i] * c * sum(mo[i][k] * M[k][j] for k in range(3))
+                (1.0 if i == j else 0.0) + h * gam[i] * c * sum(mo[i][k] * M[k][j] for k in range(3))
                 for j in range(3)
             ]
             for i in range(3)
         ]
         sol = solve3(a, rhs)
         if sol is not None and all(_fin(q) for q in sol):
-            self.th = sol
+            return sol
+        return None
 
     def scalar_update(self, th: float, m: float, n: float) -> float:
         e = self.est
@@ -632,14 +644,37 @@ class ReferenceEstimator:
                 self.thg = th[0]
             if ok:
                 am = self.am
+                y0, y1 = kappa + self.p1f, af - beta_s
+                cint = self.ths[1]
                 self.mm = am * self.mm + (1.0 - am) * uf * uf * (1.0 + ww)
-                self.nm = am * self.nm + (1.0 - am) * (uf * (kappa + self.p1f) + ww * uf * (af - beta_s))
-                res = (kappa + self.p1f) - uf * self.thm
+                self.nm = am * self.nm + (1.0 - am) * (uf * y0 + ww * uf * y1)
+                res = y0 - uf * self.thm - cint
                 if fused:
-                    res1 = w * ((af - beta_s) - uf * self.thm)
+                    res1 = w * (y1 - uf * self.thm - cint)
                     res = math.sqrt(0.5 * (res * res + res1 * res1))
                 self.sm_var += (1.0 - am) * (res * res - self.sm_var)
-                self.thm = _clamp(self.scalar_update(self.thm, self.mm, self.nm), self.p2_lo, self.p2_hi)
+                if e.series_mass_intercept:
+                    g1 = 1.0 - am
+                    for i in range(3):
+                        for j in range(3):
+                            self.ms[i][j] *= am
+                        self.ns[i] *= am
+                    # rows [u_f, 1] (force row) and w·[u_f, 1] (accelerometer row), both with intercept
+                    self.ms[0][0] += g1 * uf * uf * (1.0 + ww)
+                    self.ms[0][1] += g1 * uf * (1.0 + ww)
+                    self.ms[1][0] += g1 * uf * (1.0 + ww)
+                    self.ms[1][1] += g1 * (1.0 + ww)
+                    self.ns[0] += g1 * uf * (y0 + ww * y1)
+                    self.ns[1] += g1 * (y0 + ww * y1)
+                    self.ths[0] = self.thm
+                    gs = [e.series_mass_gamma, e.series_mass_gamma, 0.0]
+                    sol = self.implicit_step(self.ms, self.ns, self.ths, gs, [0.0, 0.0, 0.0])
+                    if sol is not None:
+                        self.ths = sol
+                    self.ths[1] = _clamp(self.ths[1], -1.0, 1.0)
+                    self.thm = _clamp(self.ths[0], self.p2_lo, self.p2_hi)
+                else:
+                    self.thm = _clamp(self.scalar_update(self.thm, self.mm, self.nm), self.p2_lo, self.p2_hi)
             adapt_b = ok or not sup_base
             if adapt_b:
                 self.rls(uf, kappa + self.p1f)
@@ -666,7 +701,10 @@ class ReferenceEstimator:
                 self.adapted = True
             lam = -math.log(self.am) / h
             sp0 = p2s * math.sqrt(self.kp) / mass
-            info = 1.0 / (sp0 * sp0) + self.mm / (lam * self.k * max(self.sm_var, 1e-6))
+            m_info = self.mm
+            if e.series_mass_intercept and self.ms[1][1] > 0.0:
+                m_info = max(self.ms[0][0] - self.ms[0][1] ** 2 / self.ms[1][1], 0.0)
+            info = 1.0 / (sp0 * sp0) + m_info / (lam * self.k * max(self.sm_var, 1e-6))
             mstd = mass * math.sqrt(1.0 / info) / p2s
         elif is_pea:
             z = fref / p2s

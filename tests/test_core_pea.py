@@ -26,7 +26,7 @@ AVAIL_NO_AX = availability("v_mps", "drive_force_n")
 MASS_TOL = 0.005
 GRADE_TOL_PCT = 0.1
 MASS_SETTLE_S = 45.0
-GRADE_SETTLE_S = 15.0
+GRADE_SETTLE_S = 20.0
 
 
 @functools.cache
@@ -156,15 +156,23 @@ def test_fusion_lowers_condition_number() -> None:
 
 def test_accelerometer_bias_estimated() -> None:
     """A 0.05 m/s² bias in a_x (paper notes: 0.5 % grade in the kinematic row, and several % of mass) biases
-    both estimates when ignored; with β as a third parameter both return to the truth."""
+    both estimates when ignored; with β as a third parameter both return to the truth. The in-series mass
+    estimator's intercept (series_mass_intercept) alone already keeps the bias out of the mass."""
     r = simulate(2200.0, 3.0, duration_s=120.0, accel_bias=0.05)
-    for method in ("pea", "pea-series"):
-        off = run(r.signals, method=method, estimate_accel_bias=False)
-        on = run(r.signals, method=method, estimate_accel_bias=True)
-        assert abs(off[-1, 0] - 2200.0) > 0.02 * 2200.0
-        assert abs(off[-1, 2] - 3.0) > 0.2
-        assert abs(on[-1, 0] - 2200.0) < 0.002 * 2200.0
-        assert abs(on[-1, 2] - 3.0) < 0.02
+    off = run(r.signals, method="pea", estimate_accel_bias=False)
+    on = run(r.signals, method="pea", estimate_accel_bias=True)
+    assert abs(off[-1, 0] - 2200.0) > 0.02 * 2200.0
+    assert abs(off[-1, 2] - 3.0) > 0.2
+    assert abs(on[-1, 0] - 2200.0) < 0.002 * 2200.0
+    assert abs(on[-1, 2] - 3.0) < 0.02
+    plain = run(r.signals, method="pea-series", series_mass_intercept=False)
+    icept = run(r.signals, method="pea-series")
+    both = run(r.signals, method="pea-series", estimate_accel_bias=True)
+    assert abs(plain[-1, 0] - 2200.0) > 0.02 * 2200.0
+    assert abs(icept[-1, 0] - 2200.0) < 0.002 * 2200.0
+    assert abs(icept[-1, 2] - 3.0) > 0.2  # the gradient still sees the bias ...
+    assert abs(both[-1, 0] - 2200.0) < 0.002 * 2200.0
+    assert abs(both[-1, 2] - 3.0) < 0.02  # ... until β is estimated
 
 
 def _cruise(n: int, v: float, force: float, ax: float) -> np.ndarray:

@@ -108,6 +108,11 @@ def restore(st: np.ndarray, pr: np.ndarray, mass: float, std: float) -> None:
     st[L.S_MM] = 0.0
     st[L.S_NM] = 0.0
     st[L.S_SM_VAR] = 0.0
+    for i in range(9):
+        st[L.S_MS + i] = 0.0
+    for i in range(3):
+        st[L.S_NS + i] = 0.0
+    st[L.S_THS + 1] = 0.0
     st[L.S_RLS_TH] = p2
     st[L.S_RLS_I] = 1.0
     st[L.S_RM_TH + 1] = p2
@@ -348,18 +353,47 @@ def step(st: np.ndarray, pr: np.ndarray, x: np.ndarray, out: np.ndarray, work: n
             st[L.S_THG] = th[0]
         if ok:
             am = pr[L.P_AFF_SM]
+            y0 = kappa + st[L.S_P1F]
+            y1 = af - beta_s
+            cint = st[L.S_THS + 1]
             st[L.S_MM] = am * st[L.S_MM] + (1.0 - am) * uf * uf * (1.0 + ww)
-            st[L.S_NM] = am * st[L.S_NM] + (1.0 - am) * (uf * (kappa + st[L.S_P1F]) + ww * uf * (af - beta_s))
-            res = (kappa + st[L.S_P1F]) - uf * st[L.S_THM]
+            st[L.S_NM] = am * st[L.S_NM] + (1.0 - am) * (uf * y0 + ww * uf * y1)
+            res = y0 - uf * st[L.S_THM] - cint
             if fused:
-                res1 = w * ((af - beta_s) - uf * st[L.S_THM])
+                res1 = w * (y1 - uf * st[L.S_THM] - cint)
                 res = math.sqrt(0.5 * (res * res + res1 * res1))
             st[L.S_SM_VAR] += (1.0 - am) * (res * res - st[L.S_SM_VAR])
-            st[L.S_THM] = _clamp(
-                scalar_update(st[L.S_THM], st[L.S_MM], st[L.S_NM], pr[L.P_SGAMMA], pr[L.P_OMEGA1],
-                              pr[L.P_OMEGA2], pr[L.P_EPS], h),
-                pr[L.P_P2_MIN], pr[L.P_P2_MAX],
-            )
+            if pr[L.P_SM_ICEPT] > 0.5:
+                # Slope and intercept: κ + (p̂1)_f = u_f·p2 + c (and κ_1 - β̂ = u_f·p2 + c). A constant offset
+                # (accelerometer bias in the gradient path, a rolling-resistance error) goes into c, so the
+                # mass comes from how the acceleration follows the force, not from its level.
+                msr = st[L.S_MS : L.S_MS + 9]
+                nsr = st[L.S_NS : L.S_NS + 3]
+                thsr = st[L.S_THS : L.S_THS + 3]
+                for i in range(9):
+                    msr[i] *= am
+                for i in range(3):
+                    nsr[i] *= am
+                g1 = 1.0 - am
+                msr[0] += g1 * uf * uf * (1.0 + ww)
+                msr[1] += g1 * uf * (1.0 + ww)
+                msr[3] += g1 * uf * (1.0 + ww)
+                msr[4] += g1 * (1.0 + ww)
+                nsr[0] += g1 * uf * (y0 + ww * y1)
+                nsr[1] += g1 * (y0 + ww * y1)
+                thsr[0] = st[L.S_THM]
+                update_law(
+                    thsr, msr, nsr, pr[L.P_SGAM3 : L.P_SGAM3 + 3], pr[L.P_OMEGA : L.P_OMEGA + 3],
+                    pr[L.P_OMEGA1], pr[L.P_OMEGA2], pr[L.P_EPS], h, 0.0, 0.0, 0.0, True, work,
+                )
+                thsr[1] = _clamp(thsr[1], -1.0, 1.0)
+                st[L.S_THM] = _clamp(thsr[0], pr[L.P_P2_MIN], pr[L.P_P2_MAX])
+            else:
+                st[L.S_THM] = _clamp(
+                    scalar_update(st[L.S_THM], st[L.S_MM], st[L.S_NM], pr[L.P_SGAMMA], pr[L.P_OMEGA1],
+                                  pr[L.P_OMEGA2], pr[L.P_EPS], h),
+                    pr[L.P_P2_MIN], pr[L.P_P2_MAX],
+                )
         # ---- baselines (appendix B, C; Vahidi)
         adapt_b = ok or (not sup_base)
         rls_step(st, pr, uf, kappa + st[L.S_P1F], adapt_b)
@@ -397,7 +431,11 @@ def step(st: np.ndarray, pr: np.ndarray, x: np.ndarray, out: np.ndarray, work: n
         # (The prior is the initial or restored spread, kept in S_KP, which III-B does not otherwise use.)
         lam = -math.log(pr[L.P_AFF_SM]) / h
         sp0 = p2_src * math.sqrt(st[L.S_KP]) / mass
-        info = 1.0 / (sp0 * sp0) + st[L.S_MM] / (lam * pr[L.P_K] * max(st[L.S_SM_VAR], 1e-6))
+        m_info = st[L.S_MM]
+        if pr[L.P_SM_ICEPT] > 0.5 and st[L.S_MS + 4] > 0.0:
+            # information on the slope with the intercept unknown: M00 - M01²/M11 (Schur complement)
+            m_info = max(st[L.S_MS] - st[L.S_MS + 1] ** 2 / st[L.S_MS + 4], 0.0)
+        info = 1.0 / (sp0 * sp0) + m_info / (lam * pr[L.P_K] * max(st[L.S_SM_VAR], 1e-6))
         mstd = mass * math.sqrt(1.0 / info) / p2_src
     elif method <= L.M_PEA_SERIES:
         mass_filter(st, pr, fref / p2_src, adapting)

@@ -128,6 +128,8 @@ P_AFF_SM: Final = _np()  # series mass forgetting
 P_K_MASS_DECORR: Final = _np()  # decorrelation rate of the mass source (1/s) for the output filter
 P_SGAMMA: Final = _np()
 P_SFW: Final = _np()  # series force-row weight (fused)
+P_SM_ICEPT: Final = _np()  # series mass estimator with an intercept
+P_SGAM3: Final = _np(3)  # its Γ: [series_gamma, series_gamma, 0]
 P_CONV_FRAC: Final = _np()  # III-A: PEA converged on its regressor when |Δp2| <= this · p2
 P_MAX_CONTAM: Final = _np()  # III-A: largest share of rejected data in M_N when the output filter adapts
 # baselines
@@ -207,6 +209,9 @@ S_MM: Final = _ns()
 S_NM: Final = _ns()
 S_THM: Final = _ns()
 S_SM_VAR: Final = _ns()  # residual variance of the mass estimator's rows (its spread)
+S_MS: Final = _ns(9)  # mass estimator with intercept: regressor, vector, parameters [p2, c, -]
+S_NS: Final = _ns(3)
+S_THS: Final = _ns(3)
 # output filter (III-A): mass (constant-parameter KF) and gradient (random walk)
 S_KM: Final = _ns()
 S_KP: Final = _ns()

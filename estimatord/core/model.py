@@ -326,6 +326,9 @@ def pack_params(
     )
     pr[L.P_SGAMMA] = est.series_gamma
     pr[L.P_SFW] = est.series_force_row_weight
+    pr[L.P_SM_ICEPT] = 1.0 if est.series_mass_intercept else 0.0
+    pr[L.P_SGAM3 + 0] = est.series_mass_gamma
+    pr[L.P_SGAM3 + 1] = est.series_mass_gamma
     pr[L.P_ALAM_RLS] = math.exp(-est.rls_forgetting_per_s * h)
     pr[L.P_ALAM_RM_G] = math.exp(-est.rls_multi_forgetting_grade_per_s * h)
     pr[L.P_ALAM_RM_M] = math.exp(-est.rls_multi_forgetting_mass_per_s * h)

@@ -51,6 +51,14 @@ class EstimatorSettings:
     # absorbs it leaves the mass estimator nothing to learn from; the kinematic row does not. Without fusion
     # the force row is the only row (and III-B cannot separate mass from gradient: documented, tested).
     series_force_row_weight: float = 0.2
+    # The mass estimator regresses on [u_f, 1]: an intercept absorbs constant offsets (accelerometer bias in
+    # the gradient path: 0.05 m/s² is 15 % of mass at 0.3 m/s² of mean force; a rolling-resistance error), so
+    # the mass comes from the slope. Needs varying drive force within its memory (it always does).
+    series_mass_intercept: bool = True
+    # Γ of the mass estimator with intercept. Its regressor is an average over 50 s of accepted data, so it is
+    # already smooth; the slope/intercept pair is correlated (mean force ≠ 0), so a small Γ would creep along
+    # the weak direction. The semi-implicit step is stable for any Γ; large Γ tracks the regressor's solution.
+    series_mass_gamma: float = 2000.0
     # Baselines (appendix B, C; Vahidi et al.). Rates are per second (λ of eq. 35).
     rls_forgetting_per_s: float = 0.02  # single-parameter RLS for 1/m (eq. 34-36)
     rls_multi_forgetting_grade_per_s: float = 0.3  # vector forgetting: faster for grade (memory ≈ 3 s)

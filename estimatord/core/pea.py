@@ -49,9 +49,13 @@ In-series estimators (III-B, Fig. 3): two single-parameter PEAs with scalar regr
    (braking, slip, ...): a force row absorbs the mass error into the gradient (δp1 ≈ ū·δp2), and then the
    mass estimator behind it has nothing left to learn. Without the accelerometer a fixed-mass gradient
    estimator cannot separate the two at all, so the gradient comes from the coupled PEA (kernel.py).
- - mass: κ + (p̂1)_f = u_f·p2 (the gradient estimate filtered by the same filter), and, fused,
-   κ_1 - β̂ = u_f·p2; its regressor and update are switched by the supervisor and hold otherwise (the
-   regressor forgets only over accepted data).
+ - mass: κ + (p̂1)_f = u_f·p2 + c (the gradient estimate filtered by the same filter), and, fused,
+   κ_1 - β̂ = u_f·p2 + c; its regressor and update are switched by the supervisor and hold otherwise (the
+   regressor forgets only over accepted data). The intercept c (``series_mass_intercept``, a 2x2 regressor
+   stepped with the same semi-implicit law) takes up constant offsets: an accelerometer bias reaches both
+   rows as the same constant (through the kinematic gradient and through κ_1), and would otherwise enter the
+   mass as bias/ū, 15 % for 0.05 m/s² at a mean 0.3 m/s² of force; a rolling-resistance error likewise.
+   The mass then comes from the slope, i.e. from the variation of the force within its memory.
 
 Supervision and the coupled regressor (paper notes' pitfall). The coupled M_N is never frozen: it adapts
 continuously while the vehicle moves (the gradient keeps changing), and in III-A only the output filter

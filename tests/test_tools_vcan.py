@@ -225,12 +225,17 @@ def test_simulate_daemon_display(vcan_channel: str, tmp_path: Path) -> None:
     assert grads, (seen, d.log_text()[-4000:])
     assert all(s["mass"]["state"] in ("converging", "valid", "held") for s in shown)
     assert any(s["status"].get("state") == "stopping" for s in states)
-    #    After the last mass frame, once it is older than its timeout, never a number again.
-    last_mass_t = max(f["t"] for f in frames if f["role"] == "mass")
-    after = [s for s in states if s["t"] > last_mass_t + mass_timeout + 1e-3]
-    assert after, "the display did not run past the timeout"
-    assert all(s["mass"] == {"state": "no data", "value": None, "std": None} for s in after)
-    assert all(s["gradient"]["value"] is None and s["status"] == {"state": "no data"} for s in after)
+    #    After each frame's last arrival, once it is older than its own timeout, never a number again (the
+    #    daemon's last status frame, STOPPING, comes after its last mass frame: each role on its own clock).
+    for role in ("mass", "gradient", "status"):
+        last_t = max(f["t"] for f in frames if f["role"] == role)
+        timeout = config.messages[config.outputs[role].message].timeout_s
+        after = [s for s in states if s["t"] > last_t + timeout + 1e-3]
+        assert after, f"the display did not run past the {role} timeout"
+        if role == "status":
+            assert all(s["status"] == {"state": "no data"} for s in after)
+        else:
+            assert all(s[role] == {"state": "no data", "value": None, "std": None} for s in after), role
 
     # 3. The bad-checksum frame: rejected, flagged, not shown.
     rej = [r for r in recs if r.get("event") == "rejected"]

@@ -194,6 +194,7 @@ class ReferenceEstimator:
         self.kg = 0.0
         self.kgp = 100.0
         self.adapted = self.ever_valid = self.restored = False
+        self.since_valid = 0.0
         self.trust: tuple[float, float] | None = None
         self.gear_prev: int | None = None
         for c in self.crit.values():
@@ -743,16 +744,17 @@ class ReferenceEstimator:
         mass = _clamp(mass, veh.mass_min_kg, veh.mass_max_kg)
         grad = _clamp(self.kg, -veh.max_gradient_pct, veh.max_gradient_pct)
         gstd = math.sqrt(self.kgp)
+        if adapting and mstd <= o.valid_mass_std_kg:
+            self.ever_valid = True
+            self.since_valid = 0.0
+        else:
+            self.since_valid += h
         if self.fault_left > 0.0:
             ms = EstimateStatus.FAULT
         elif adapting:
-            if mstd <= o.valid_mass_std_kg:
-                self.ever_valid = True
-                ms = EstimateStatus.VALID
-            else:
-                ms = EstimateStatus.CONVERGING
+            ms = EstimateStatus.VALID if mstd <= o.valid_mass_std_kg else EstimateStatus.CONVERGING
         elif self.ever_valid:
-            ms = EstimateStatus.HELD
+            ms = EstimateStatus.VALID if self.since_valid < o.valid_hold_s else EstimateStatus.HELD
         elif self.adapted or self.restored:
             ms = EstimateStatus.CONVERGING
         else:

@@ -178,3 +178,21 @@ def test_restore_mid_drive_relearns_a_new_load(method: str) -> None:
     out = e.run(simulate(2300.0, 2.0, duration_s=90.0).signals)
     tol = 0.005 if method.startswith("pea") else 0.03
     assert abs(out[-1, 0] - 2300.0) < tol * 2300.0, out[-1, 0]
+
+
+def test_valid_persists_through_short_pauses_then_held() -> None:
+    """VALID is "adapting or recently adapted": through a pause shorter than valid_hold_s the mass stays
+    VALID (no flicker on every hold-off), after it HELD; the value is held exactly throughout."""
+    e = make()
+    first = e.run(drive().signals)
+    sig = simulate(2300.0, 5.0, duration_s=45.0).signals.copy()
+    sig[:, IN_DRIVE_FORCE] = 0.0  # coasting: LOW_DRIVE_FORCE pauses the mass for 45 s
+    out = np.vstack([first, e.run(sig)])
+    adapting_valid = np.nonzero((out[:, 6] == 0) & (out[:, 4] == EstimateStatus.VALID))[0]
+    last = int(adapting_valid[-1])
+    n = int(OutputSettings().valid_hold_s * 100)
+    assert last < len(first)  # it last adapted in the first drive
+    assert np.all(out[last : last + n - 1, 4] == EstimateStatus.VALID)
+    assert np.all(out[last + n + 1 :, 4] == EstimateStatus.HELD)
+    assert len(out) - (last + n) > 1000  # the HELD part is really there
+    assert np.all(out[last:, 0] == out[last, 0])

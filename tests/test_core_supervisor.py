@@ -175,7 +175,7 @@ def test_reasons_reach_the_output_and_gradient_keeps_running() -> None:
     out = Estimator(REF_VEHICLE, EstimatorSettings(), SupervisorSettings(), OutputSettings(), avail).run(sig)
     seg = out[1500:2000]
     assert np.all(seg[:, 6].astype(int) & int(Reason.INPUT_INVALID))
-    assert np.all(seg[:, 4] != 2)  # mass not VALID (held)
+    assert np.all(seg[:, 0] == seg[0, 0])  # mass held (status VALID for valid_hold_s, "recently adapted")
     assert np.all(seg[:, 5] == 2)  # gradient VALID
     assert np.max(np.abs(seg[:, 2] - 4.0)) < 0.1
 

@@ -163,6 +163,7 @@ P_INIT_STD: Final = _np()
 P_VALID_STD: Final = _np()
 P_WIDEN_STD: Final = _np()
 P_VALID_GSTD: Final = _np()
+P_VALID_HOLD: Final = _np()
 # availability of each input (1.0 mapped / 0.0 not)
 P_AVAIL: Final = _np(N_INPUTS)
 N_PARAMS: Final = _p
@@ -222,6 +223,7 @@ S_KVAR: Final = _ns()
 S_KSTARTED: Final = _ns()
 S_ADAPTED: Final = _ns()  # 1 once the mass has been adapted at least once
 S_EVER_VALID: Final = _ns()
+S_SINCE_VALID: Final = _ns()  # time since the mass was last adapted with a VALID spread
 S_TRUST_M: Final = _ns()
 S_TRUST_STD: Final = _ns()
 S_HAVE_TRUST: Final = _ns()

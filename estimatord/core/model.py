@@ -374,6 +374,7 @@ def pack_params(
     pr[L.P_VALID_STD] = out.valid_mass_std_kg
     pr[L.P_WIDEN_STD] = out.restored_std_widen_kg
     pr[L.P_VALID_GSTD] = out.valid_gradient_std_pct
+    pr[L.P_VALID_HOLD] = out.valid_hold_s
     for i in range(N_INPUTS):
         pr[L.P_AVAIL + i] = 1.0 if avail[i] else 0.0
     return pr

@@ -71,16 +71,20 @@ def gradient_filter(st: np.ndarray, pr: np.ndarray, z_pct: float) -> None:
 
 @njit(cache=True)
 def mass_status(st: np.ndarray, pr: np.ndarray, adapting: bool, std: float) -> int:
-    """Status of the broadcast mass, and bookkeeping of the last trusted value."""
+    """Status of the broadcast mass (types.EstimateStatus): VALID while adapting with a spread below
+    ``valid_mass_std_kg`` and for ``valid_hold_s`` after the last such tick ("adapting or recently adapted"),
+    so that the short pauses of normal driving do not flicker; HELD in a longer pause."""
+    if adapting and std <= pr[L.P_VALID_STD]:
+        st[L.S_EVER_VALID] = 1.0
+        st[L.S_SINCE_VALID] = 0.0
+    else:
+        st[L.S_SINCE_VALID] += pr[L.P_DT]
     if st[L.S_FAULT_T] > 0.0:
         return ST_FAULT
     if adapting:
-        if std <= pr[L.P_VALID_STD]:
-            st[L.S_EVER_VALID] = 1.0
-            return ST_VALID
-        return ST_CONVERGING
+        return ST_VALID if std <= pr[L.P_VALID_STD] else ST_CONVERGING
     if st[L.S_EVER_VALID] > 0.5:
-        return ST_HELD
+        return ST_VALID if st[L.S_SINCE_VALID] < pr[L.P_VALID_HOLD] else ST_HELD
     if st[L.S_ADAPTED] > 0.5 or st[L.S_RESTORED] > 0.5:
         return ST_CONVERGING
     return ST_INIT

@@ -122,3 +122,5 @@ class OutputSettings:
     valid_mass_std_kg: float = 60.0
     restored_std_widen_kg: float = 150.0
     valid_gradient_std_pct: float = 2.0
+    # A paused mass stays VALID this long after its last VALID adaptation ("recently adapted"), then HELD.
+    valid_hold_s: float = 30.0

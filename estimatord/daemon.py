@@ -49,6 +49,7 @@ from estimatord.core.types import (
     N_INPUTS,
     DaemonState,
     EstimateStatus,
+    Reason,
 )
 from estimatord.io.bus import open_bus
 from estimatord.io.notify import SystemdNotifier
@@ -144,9 +145,10 @@ class Daemon:
         if not scale > 0.0 or not math.isfinite(scale):
             raise ValueError(f"time_scale must be positive, got {scale!r}")
         period = self.dt / scale
-        # Time-scaled runs catch up on up to 50 ms of late deadlines (their period is near the event loop's
-        # ~1 ms timer granularity), so that estimator time stays locked to wall time × scale.
-        self.ticker = Ticker(period, catch_up=0 if scale == 1.0 else math.ceil(0.05 / period))
+        # Catch up on up to 50 ms of late deadlines (5 ticks at 100 Hz; more in time-scaled runs, whose period
+        # is near the event loop's ~1 ms timer granularity), so that the estimator's fixed-step time stays
+        # locked to wall time (× scale) through a short stall; longer stalls are skipped. Both are overruns.
+        self.ticker = Ticker(period, catch_up=max(1, math.ceil(0.05 / period - 1e-9)))
         self.cpu = RingStats(4096)  # CPU seconds per tick (thread time)
         self.health = Health()
         self.frame_faults = LogOnce(self.log, "input_frame_fault")
@@ -169,6 +171,7 @@ class Daemon:
         self._overruns_at_status = 0
         self._outputs = self._output_schedule()
         self._fault_kinds_logged: set[str] = set()
+        self._last_usable_mass = int(EstimateStatus.INIT)
         self._last_status_mass = -1
         self._last_status_grad = -1
         self.channel = self.options.channel or config.bus.channel
@@ -442,6 +445,13 @@ class Daemon:
                 gradient_pct=_r(row[R_GRAD], 2),
             )
             self._last_status_mass, self._last_status_grad = ms, gs
+            if ms in (
+                EstimateStatus.VALID,
+                EstimateStatus.HELD,
+                EstimateStatus.CONVERGING,
+                EstimateStatus.INIT,
+            ):
+                self._last_usable_mass = ms
         # Names only when the set changes (a numpy mask per tick is cheap; a Python loop over 22 is not).
         bad = self._available & ~np.isfinite(inputs)
         if np.array_equal(bad, self._bad_inputs):
@@ -483,7 +493,7 @@ class Daemon:
                     {
                         "value": float(row[R_MASS]),
                         "std": float(row[R_MASS_STD]),
-                        "status": _status_or_fault(row[R_MASS_STATUS]),
+                        "status": self._mass_status_out(row),
                         "restored": int(h.restored),
                     },
                 )
@@ -521,6 +531,21 @@ class Daemon:
             self.frame_faults(f"pack_{role}", error=repr(exc))
             return None
         return None
+
+    def _mass_status_out(self, row: np.ndarray) -> int:
+        """The mass status to broadcast. Stale or invalid inputs make the core report INVALID for both
+        estimates; a mass that was VALID (or HELD) before does not depend on the current inputs, so it is
+        broadcast as HELD (its last trusted value held) while the gradient, which does, stays INVALID."""
+        ms = _status_or_fault(row[R_MASS_STATUS])
+        reasons = int(row[R_REASONS]) if math.isfinite(row[R_REASONS]) else 0
+        if (
+            ms == EstimateStatus.INVALID
+            and reasons & Reason.INPUT_INVALID
+            and self._last_usable_mass in (EstimateStatus.VALID, EstimateStatus.HELD)
+            and math.isfinite(row[R_MASS])
+        ):
+            return int(EstimateStatus.HELD)
+        return ms
 
     def _decoder_fault_total(self) -> int:
         """Frames dropped or flagged by the decoder so far; each new kind is logged once (not per frame)."""
@@ -612,6 +637,8 @@ class Daemon:
             "cpu_process_s": round(cpu_s, 3),
             "cpu_us_per_tick": _r(cpu_s / self.ticker.ticks * 1e6, 1) if self.ticker.ticks else None,
             "overruns": self.ticker.overruns,
+            "ticks_late": self.ticker.late,
+            "ticks_skipped": self.ticker.skipped,
             "lateness_ms_p50": _r(lat.p50_s * 1e3, 3),
             "lateness_ms_p99": _r(lat.p99_s * 1e3, 3),
             "lateness_ms_max": _r(lat.max_s * 1e3, 3),

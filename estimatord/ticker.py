@@ -2,9 +2,9 @@
 
 Deadline n is ``start + n * period`` exactly (computed from n, never by adding the period to the last
 wake-up), so the rate cannot drift however late individual wake-ups are. When a tick comes so late that one or
-more later deadlines have also passed, those ticks are skipped (not run back to back, which would feed the
-estimator a burst of identical snapshots) and counted as overruns; the tick that runs reports how many it
-replaced, so a caller that integrates over time can account for them.
+more later deadlines have also passed, up to ``catch_up`` of them are still served back to back (so that the
+caller's fixed-step time base stays locked to the wall clock through a short stall), and any beyond that are
+skipped; both count as overruns, and the tick that runs reports how many it replaced.
 
 Lateness (wake-up time minus deadline) is kept in a fixed ring buffer, so the p50/p99/max figures cost one
 array store per tick and a sort only when a summary is asked for.
@@ -91,13 +91,19 @@ class Ticker:
         self._start: float | None = None
         self._n = 0
         self.ticks = 0
-        self.overruns = 0
+        self.skipped = 0  # deadlines dropped (beyond the catch-up allowance)
+        self.late = 0  # ticks served a whole period or more after their deadline (caught up)
         self.lateness = RingStats(window)
 
     def start(self, at: float | None = None) -> None:
         """Fix deadline 0 (default: now). Called by the first ``next()`` if not called before."""
         self._start = self._clock() if at is None else at
         self._n = 0
+
+    @property
+    def overruns(self) -> int:
+        """Deadlines missed by a whole period: served late (caught up) or skipped."""
+        return self.late + self.skipped
 
     @property
     def next_deadline(self) -> float:
@@ -127,7 +133,9 @@ class Ticker:
             if skipped:
                 self._n += skipped
                 deadline = self.next_deadline
-                self.overruns += skipped
+                self.skipped += skipped
+        if now - deadline >= self.period:
+            self.late += 1
         self.lateness.add(now - deadline)
         tick = Tick(index=self._n, deadline=deadline, woke=now, skipped=skipped)
         self._n += 1

@@ -132,28 +132,34 @@ def make_drive(config: Any, drive_s: float, scenario: str, seed: int) -> Any:
     return scenarios.run_scenario(scenario, seed, config=config, duration_s=drive_s)
 
 
-def long_drive_frames(config: Any, total_s: float, seed: int) -> Any:
-    """Scenarios one after another until ``total_s`` of driving (time stamps continue)."""
-    from estimatord.sim import scenarios
-    from estimatord.sim.traffic import iter_frames
+def cycled_frames(frames: list[Any], cycle_s: float, total_s: float) -> Any:
+    """One drive's frames over and over (time stamps continuing) until ``total_s``: the frames are built
+    once, so the memory this process holds for them is constant and RSS growth is the daemon's."""
+    import can
 
-    names = ["rural", "motorway", "urban", "lommel", "payload-step", "unmetalled", "washboard"]
     offset = 0.0
-    k = 0
-    while offset < total_s:
-        res = scenarios.run_scenario(names[k % len(names)], seed + k, config=config)
-        dur = float(res.truth["t_s"][-1]) + 0.01
-        for m in iter_frames(res.ecu_values, res.schedules, res.dt_s, config):
-            m.timestamp += offset
-            if m.timestamp > total_s:
+    while True:
+        for m in frames:
+            t = m.timestamp + offset
+            if t > total_s:
                 return
-            yield m
-        offset += dur
-        k += 1
+            yield can.Message(
+                timestamp=t,
+                arbitration_id=m.arbitration_id,
+                data=m.data,
+                is_extended_id=m.is_extended_id,
+                check=False,
+            )
+        offset += cycle_s
 
 
 async def _virtual_run(
-    config: Any, frames: Any, duration_s: float, speed: float, rss_every_s: float | None = None
+    config: Any,
+    frames: Any,
+    duration_s: float,
+    speed: float,
+    rss_every_s: float | None = None,
+    collect: bool = True,
 ) -> dict[str, Any]:
     import can
 
@@ -195,7 +201,9 @@ async def _virtual_run(
         def on_msg(m: can.Message) -> None:
             seen.append((m.timestamp, m.arbitration_id))
 
-        notifier = can.Notifier(listen, [on_msg], loop=asyncio.get_running_loop())
+        notifier = can.Notifier(
+            listen, [on_msg] if collect else [lambda m: None], loop=asyncio.get_running_loop()
+        )
         prog = PlayerProgress()
         rss: list[tuple[float, float]] = []
 
@@ -232,6 +240,7 @@ async def _virtual_run(
             "rc": rc,
             "ticks": f["ticks"],
             "overruns": f["overruns"],
+            "ticks_skipped": f["ticks_skipped"],
             "tick_cpu_us_p50": pct(cpu, 50) * 1e6,
             "tick_cpu_us_p99": pct(cpu, 99) * 1e6,
             "tick_cpu_us_max": float(cpu.max()) * 1e6 if cpu.size else float("nan"),
@@ -259,15 +268,23 @@ def bench_virtual(args: argparse.Namespace) -> dict[str, Any]:
     out.update(asyncio.run(_virtual_run(cfg, frames, args.drive_s, 1.0)))
     out.update(startup_figures(["--interface", "virtual", "--channel", f"b-{uuid.uuid4().hex[:6]}"]))
     if not args.skip_hour:
+        one = list(iter_frames(res.ecu_values, res.schedules, res.dt_s, cfg))
+        cycle = float(res.truth["t_s"][-1]) + 0.01
         hour = asyncio.run(
             _virtual_run(
-                cfg, long_drive_frames(cfg, 3600.0, args.seed), 3600.0, args.hour_speed, rss_every_s=600.0
+                cfg,
+                cycled_frames(one, cycle, 3600.0),
+                3600.0,
+                args.hour_speed,
+                rss_every_s=600.0,
+                collect=False,
             )
         )
         out["hour_speed"] = args.hour_speed
         out["hour_rss_mb_series"] = hour["rss_series"]
         out["hour_rss_mb_end"] = hour["rss_mb_end"]
         out["hour_overruns"] = hour["overruns"]
+        out["hour_jitter_ms_p99"] = hour["jitter_ms_p99"]
         out["hour_ticks"] = hour["ticks"]
     return out
 

@@ -82,7 +82,7 @@ def test_real_clock_rate_is_kept() -> None:
         while time.monotonic() - t0 < 0.5:
             await tk.next()
             n += 1
-        return n + tk.overruns, time.monotonic() - t0, tk.overruns
+        return n + tk.skipped, time.monotonic() - t0, tk.overruns
 
     served, elapsed, _ = asyncio.run(main())
     # Ticks served (run or skipped) equal elapsed/period within two ticks, however noisy the machine.
@@ -128,9 +128,10 @@ def test_catch_up_serves_passed_deadlines(monkeypatch: pytest.MonkeyPatch) -> No
         await tk.next()
         clock.t += 0.0025  # deadlines 1 and 2 passed: both are served, nothing skipped
         idx = [(await tk.next()).index for _ in range(3)]
-        assert idx == [1, 2, 3] and tk.overruns == 0
+        assert idx == [1, 2, 3] and tk.skipped == 0 and tk.late == 1 and tk.overruns == 1
         clock.t += 0.0105  # deadline 4 is 9.5 periods behind: 9 later ones passed; 3 caught up, 6 skipped
         t = await tk.next()
-        assert t.skipped == 6 and tk.overruns == 6 and t.index == 4 + 6
+        assert t.skipped == 6 and tk.skipped == 6 and t.index == 4 + 6
+        assert tk.overruns == 1 + 6 + 1  # the earlier late tick, the skipped ones, this late one
 
     asyncio.run(main())

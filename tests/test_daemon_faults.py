@@ -1,0 +1,43 @@
+"""Stale inputs through the real daemon (in-process, virtual bus): when the traffic stops, the mass that
+was valid is broadcast as HELD with its value kept, the gradient as INVALID, and the status frame says the
+inputs timed out; the loop keeps ticking and broadcasting."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_daemon_state import frames, named, run_daemon
+
+from estimatord.config import Config, load_config
+from estimatord.core.types import EstimateStatus, Reason
+
+
+@pytest.fixture(scope="module")
+def cfg() -> Config:
+    return load_config(None)
+
+
+def test_stale_inputs_hold_the_mass_and_invalidate_the_gradient(cfg: Config, tmp_path: Path) -> None:
+    from estimatord.sim import scenarios
+
+    res = scenarios.run_scenario("motorway", 2, config=cfg, duration_s=90.0)
+    sig = np.asarray(res.signals)
+    # 90 s of driving, then the bus goes silent for 3 s (the daemon runs 93 s of estimator time).
+    run = run_daemon(cfg, tmp_path / "state.json", 93.0, signals=sig, speed=10.0)
+    assert run.rc == 0
+    mass = frames(run, "mass")
+    grad = frames(run, "gradient")
+    status = frames(run, "status")
+    valid = [i for i, m in enumerate(mass) if m["status"] == EstimateStatus.VALID]
+    assert valid, "the drive never gave a valid mass: nothing to hold"
+    # The last ~2 s of estimator time (20 mass frames at 10 Hz) are after the traffic stopped.
+    tail_m, tail_g, tail_s = mass[-15:-1], grad[-30:-2], status[-15:-1]
+    assert all(m["status"] == EstimateStatus.HELD for m in tail_m), [m["status"] for m in tail_m]
+    held = {round(m["value"], 1) for m in tail_m}
+    assert len(held) == 1  # the value is held, not drifting
+    assert all(g["status"] == EstimateStatus.INVALID for g in tail_g)
+    assert all(s["input_timeout"] == 1.0 for s in tail_s)
+    assert all(int(s["reasons"]) & Reason.INPUT_INVALID for s in tail_s)
+    assert named(run, "inputs_invalid")

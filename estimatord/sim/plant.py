@@ -142,6 +142,10 @@ def _kernel(dt: float, n_out: int, substeps: int, v_ref: np.ndarray, a_ref: np.n
     a_prev = 0.0
     nbf = brake_factor.shape[0]
     nsf = shift_factor.shape[0]
+    # Per-substep lag fractions are constants: computed once.
+    al_thr = _lag(h, p[P_TAU_THR])
+    al_b = _lag(h, p[P_TAU_B])
+    al_e = _lag(h, p[P_TAU_E])
     for k in range(n_out):
         t = k * dt
         if v <= 0.0 and mass != mass_target[k]:
@@ -245,8 +249,8 @@ def _kernel(dt: float, n_out: int, substeps: int, v_ref: np.ndarray, a_ref: np.n
                 lu_state = 1
         # ---------------- integration ----------------
         for s in range(substeps):
-            thr += (thr_cmd - thr) * _lag(h, p[P_TAU_THR])
-            pb += (pcmd - pb) * _lag(h, p[P_TAU_B])
+            thr += (thr_cmd - thr) * al_thr
+            pb += (pcmd - pb) * al_b
             rpm_e = we * RAD_S_TO_RPM
             t_full = np.interp(rpm_e, eng_rpm, eng_full)
             t_drag = np.interp(rpm_e, eng_rpm, eng_drag)
@@ -257,9 +261,8 @@ def _kernel(dt: float, n_out: int, substeps: int, v_ref: np.ndarray, a_ref: np.n
             tcmd_pre = tcmd
             if shifting and sh_up and tcmd > 0.0:
                 tcmd *= 1.0 - p[P_INTERV] * math.sin(math.pi * sh_tau)
-            al = _lag(h, p[P_TAU_E])
-            te += (tcmd - te) * al
-            te_pre += (tcmd_pre - te_pre) * al
+            te += (tcmd - te) * al_e
+            te_pre += (tcmd_pre - te_pre) * al_e
             # ratio, possibly mid-shift
             if shifting:
                 sm = sh_tau * sh_tau * (3.0 - 2.0 * sh_tau)

@@ -146,6 +146,53 @@ def _plots(outdir: Path, seed: int, duration_s: float | None) -> list[tuple[str,
     return figs
 
 
+#: Error sources grouped for the error budget (fields of :class:`estimatord.sim.errors.ErrorModel`).
+ERROR_GROUPS: dict[str, tuple[str, ...]] = {
+    "converter multiplication, shift torque": ("converter_multiplication_unreported", "shift_torque_error"),
+    "torque lag and transient bias": ("torque_lag_s", "torque_transient_bias_s"),
+    "torque slow relative error": ("torque_slow_error_pct",),
+    "torque offset and noise": ("torque_offset_nm", "torque_noise_nm"),
+    "brake gain per event, fade": ("brake_gain_event_pct", "brake_fade", "brake_pressure_noise_bar"),
+    "accelerometer bias and drift": ("accel_bias_mps2", "accel_drift_mps2"),
+    "accelerometer noise, pitch, vibration": ("accel_noise_mps2", "accel_pitch", "accel_vibration"),
+    "wheel/vehicle speed errors": ("wheel_radius_spread", "wheel_noise_mps", "speed_noise_mps", "rpm_noise",
+                                   "wheel_surface_noise"),
+    "quantisation": ("quantise",),
+    "CAN timing, lost frames": ("can_timing", "can_jitter_s", "lost_frame_prob"),
+}
+
+
+def error_budget(seed: int, scenarios: tuple[str, ...] = ("rural", "urban"), method: str = "pea",
+                 duration_s: float | None = None, settle_s: float = 120.0) -> list[dict[str, Any]]:
+    """Median mass error of ``method`` with all errors on, and with each group of error sources off."""
+    from estimatord.core.estimator import Estimator
+    from estimatord.sim.bench import run_stats
+    from estimatord.sim.errors import ErrorModel
+    from estimatord.sim.scenarios import reference_config, run_scenario
+
+    config = reference_config()
+    assert config is not None
+    veh = estimator_vehicle(config)
+    real, clean = ErrorModel.realistic(), ErrorModel.clean()
+    variants: list[tuple[str, ErrorModel]] = [("all error sources on", real)]
+    for name, fields in ERROR_GROUPS.items():
+        off = {f: getattr(clean, f) for f in fields}
+        variants.append((f"without {name}", dataclasses.replace(real, **off)))
+    variants.append(("clean (all off)", clean))
+    out: list[dict[str, Any]] = []
+    for label, em in variants:
+        row: dict[str, Any] = {"variant": label}
+        for sc in scenarios:
+            r = run_scenario(sc, seed=seed, errors=em, true_mass_kg=true_base_mass(veh.mass_kg, seed, sc),
+                             duration_s=duration_s)
+            e = Estimator(veh, dataclasses.replace(config.estimator, method=method), config.supervisor,
+                          config.output, r.available)
+            st = run_stats(r.truth, e.run(r.signals), r.dt_s, settle_s)
+            row[sc] = float(np.median(st.mass_err_pct)) if len(st.mass_err_pct) else None
+        out.append(row)
+    return out
+
+
 def write_report(outcome: BenchOutcome, outdir: str | Path, plots: bool = True) -> Path:
     d = Path(outdir)
     d.mkdir(parents=True, exist_ok=True)
@@ -199,8 +246,17 @@ def write_report(outcome: BenchOutcome, outdir: str | Path, plots: bool = True) 
     if never:
         lines.append("\nRuns that never came within 5 % (estimator|scenario|seed set|b: runs): "
                      + ", ".join(f"{k}: {v}" for k, v in sorted(never.items())) + "\n")
+    seed = plan.evaluation_seeds[0]
+    budget_sc = ("rural", "urban")
+    lines.append(f"\n## Error budget (PEA, evaluation seed {seed})\n")
+    lines.append("Median mass error (%) after settling with every reporting error on, and with one group of "
+                 "error sources switched off at a time: what costs the PEA most. One seed and one drive "
+                 "each, so the figures are noisy and the errors need not add up (sources can partly "
+                 "cancel).\n")
+    lines.append("| variant | " + " | ".join(budget_sc) + " |\n|---|" + "---|" * len(budget_sc))
+    for row in error_budget(seed, budget_sc, duration_s=plan.duration_s, settle_s=plan.settle_s):
+        lines.append(f"| {row['variant']} | " + " | ".join(_fmt(row[s]) for s in budget_sc) + " |")
     if plots:
-        seed = plan.evaluation_seeds[0]
         lines.append("\n## Plots\n")
         for fname, caption in _plots(d, seed, plan.duration_s):
             lines.append(f"![{caption}]({fname})\n\n{caption}\n")

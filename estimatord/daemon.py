@@ -151,7 +151,7 @@ class Daemon:
         self.ticker = Ticker(period, catch_up=max(1, math.ceil(0.05 / period - 1e-9)))
         self.cpu = RingStats(4096)  # CPU seconds per tick (thread time)
         self.health = Health()
-        self.frame_faults = LogOnce(self.log, "input_frame_fault")
+        self.frame_faults = LogOnce(self.log, "daemon_fault")  # packing, tick, state-save failures
         self.row = np.full(8, np.nan)
         self.inputs = np.full(N_INPUTS, np.nan)
         self.sim_time_s = 0.0
@@ -349,6 +349,9 @@ class Daemon:
             asyncio.create_task(self._summary(), name="summary"),
             asyncio.create_task(self._saver(), name="saver"),
         ]
+        # Give the first open a moment, so that READY's status (and the first status frame) tell the truth.
+        with contextlib.suppress(TimeoutError):
+            await asyncio.wait_for(self.bus.up_event.wait(), 0.5)
         self.health.state = DaemonState.RUNNING if self.bus.state is LinkState.UP else DaemonState.DEGRADED
         self.notifier.ready(self._status_text())
         self.ready_event.set()
@@ -400,7 +403,10 @@ class Daemon:
                     await asyncio.sleep(0.01)
             tick = await ticker.next()
             c0 = time.thread_time()
-            self._step(tick.woke)
+            try:
+                self._step(tick.woke)
+            except Exception as exc:  # nothing but a signal stops the loop: count, log once, tick on
+                self.frame_faults("tick_exception", error=repr(exc))
             self.cpu.add(time.thread_time() - c0)
             self._last_tick_mono = tick.woke
             if self.options.on_tick is not None:

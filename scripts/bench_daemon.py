@@ -204,6 +204,9 @@ async def _virtual_run(
         notifier = can.Notifier(
             listen, [on_msg] if collect else [lambda m: None], loop=asyncio.get_running_loop()
         )
+        # Every virtual bus on the channel queues every frame sent by the others: drain the player's, or its
+        # unread queue of the daemon's output frames would grow for the whole run and pass for a leak.
+        drain = can.Notifier(player, [lambda m: None], loop=asyncio.get_running_loop())
         prog = PlayerProgress()
         rss: list[tuple[float, float]] = []
 
@@ -231,6 +234,7 @@ async def _virtual_run(
             t.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
         notifier.stop()
+        drain.stop()
         listen.shutdown()
         player.shutdown()
         f = d._summary_fields()
@@ -265,8 +269,9 @@ def bench_virtual(args: argparse.Namespace) -> dict[str, Any]:
     res = make_drive(cfg, args.drive_s, args.scenario, args.seed)
     frames = iter_frames(res.ecu_values, res.schedules, res.dt_s, cfg)
     out: dict[str, Any] = {"mode": "native, virtual bus", "drive_s": args.drive_s, "speed": 1.0}
-    out.update(asyncio.run(_virtual_run(cfg, frames, args.drive_s, 1.0)))
-    out.update(startup_figures(["--interface", "virtual", "--channel", f"b-{uuid.uuid4().hex[:6]}"]))
+    if not args.only_hour:
+        out.update(asyncio.run(_virtual_run(cfg, frames, args.drive_s, 1.0)))
+        out.update(startup_figures(["--interface", "virtual", "--channel", f"b-{uuid.uuid4().hex[:6]}"]))
     if not args.skip_hour:
         one = list(iter_frames(res.ecu_values, res.schedules, res.dt_s, cfg))
         cycle = float(res.truth["t_s"][-1]) + 0.01
@@ -387,6 +392,7 @@ def main() -> int:
     ap.add_argument("--speed", type=float, default=1.0, help="vcan: time scale of the playback")
     ap.add_argument("--hour-speed", type=float, default=10.0, help="virtual: time scale of the hour drive")
     ap.add_argument("--skip-hour", action="store_true")
+    ap.add_argument("--only-hour", action="store_true")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
     out = bench_virtual(args) if args.mode == "virtual" else bench_vcan(args)

@@ -216,6 +216,9 @@ async def run_demo(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
             decoder.decode(msg)
 
         notifier = can.Notifier(display_bus, [on_output], loop=loop)
+        # The player's bus also receives the daemon's frames; read and drop them (an unread virtual bus
+        # queues everything for the whole drive).
+        drain = can.Notifier(player_bus, [lambda m: None], loop=loop)
         progress = PlayerProgress()
         view = LiveView(out)
         errors: list[tuple[float, float, float, float, float]] = []  # t, mass err, grad err, mass st, grad st
@@ -271,6 +274,7 @@ async def run_demo(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
             shower.cancel()
             await asyncio.gather(shower, return_exceptions=True)
             notifier.stop()
+            drain.stop()
             display_bus.shutdown()
             player_bus.shutdown()
     _summary(out, drive, daemon, errors, progress)

@@ -121,8 +121,9 @@ def test_bus_off_error_frame_degrades(tmp_path: Path) -> None:
     _link(tmp_path, channel)
 
     async def main() -> ManagedBus:
-        mb = _SysfsVirtual(tmp_path, channel, on_message=lambda m, t: None, log=get_logger(), poll_s=0.02,
-                           backoff_min_s=0.01)
+        mb = _SysfsVirtual(
+            tmp_path, channel, on_message=lambda m, t: None, log=get_logger(), poll_s=0.02, backoff_min_s=0.01
+        )
         task = asyncio.create_task(mb.run())
         await asyncio.wait_for(mb.up_event.wait(), 5)
         mb._deliver(can.Message(arbitration_id=CAN_ERR_FLAG | CAN_ERR_BUSOFF, is_error_frame=True))

@@ -89,3 +89,19 @@ def test_quick_bench_writes_rows_with_the_issue_keys(tmp_path: Path) -> None:
     r5 = next(r for r in rows if r["estimator"] == "rls" and r["scenario"] == "rural"
               and r["torque_scale_error_pct"] == 5.0)
     assert r0["mass_err_median_pct"] != r5["mass_err_median_pct"]
+
+
+def test_reference_config_carries_the_plants_equivalent_masses() -> None:
+    """The bench gives the estimators the configured vehicle as is, so the reference configuration's
+    gear_equivalent_mass_kg must be the simulated driveline's (to the YAML's 0.1 kg rounding)."""
+    from estimatord.sim.bench import estimator_vehicle
+    from estimatord.sim.params import PlantParams, equivalent_mass_per_gear
+    from estimatord.sim.scenarios import reference_config
+
+    config = reference_config()
+    assert config is not None
+    veh = estimator_vehicle(config)
+    assert veh is config.vehicle
+    truth = equivalent_mass_per_gear(veh, PlantParams())
+    assert len(veh.gear_equivalent_mass_kg) == veh.n_gears == len(truth)
+    assert np.allclose(veh.gear_equivalent_mass_kg, truth, atol=0.051)

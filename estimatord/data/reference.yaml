@@ -114,6 +114,11 @@ vehicle:
   final_drive_ratio: 3.47
   driveline_efficiency: 0.92
   brake_gain_n_per_bar: 160.0   # about 1 g at 120 bar for 1.9 t
+  # Driveline rotating inertia reflected to the wheels, per gear (1..9), lock-up closed:
+  # m_eq = (eta*(J_engine + J_turbine)*(gear*final)^2 + J_wheels)/r^2 with J_engine = 0.20 kg m^2 (crank,
+  # flywheel, converter pump), J_turbine = 0.06 kg m^2 (turbine, gearbox input), J_wheels = 4.8 kg m^2 (four
+  # wheels, discs, half shafts), eta = 0.92, r = 0.36 m. Without it the estimated mass would include it.
+  gear_equivalent_mass_kg: [528.0, 216.3, 118.1, 79.4, 59.3, 51.6, 47.9, 44.5, 42.2]
 
 estimator:
   method: pea

@@ -112,14 +112,10 @@ def true_base_mass(nominal_kg: float, seed: int, scenario: str) -> float:
 
 
 def estimator_vehicle(config: Any) -> Any:
-    """The configured vehicle; where it does not give the driveline's equivalent masses, the plant's true ones
-    (a known vehicle parameter, like the drag area; the benchmark should not measure a missing config key)."""
-    from estimatord.sim.params import PlantParams, equivalent_mass_per_gear
-
-    veh = config.vehicle
-    if not veh.gear_equivalent_mass_kg:
-        veh = dataclasses.replace(veh, gear_equivalent_mass_kg=equivalent_mass_per_gear(veh, PlantParams()))
-    return veh
+    """The vehicle the estimators are given: the configured one, as is (one source of truth). The reference
+    configuration carries the driveline's equivalent masses (``gear_equivalent_mass_kg``), which follow from
+    the reference driveline's inertias (:func:`estimatord.sim.params.equivalent_mass_per_gear`)."""
+    return config.vehicle
 
 
 def apply_overrides(config: Any, overrides: Iterable[tuple[str, str, Any]]) -> tuple[Any, Any, Any]:

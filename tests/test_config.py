@@ -55,7 +55,7 @@ def test_reference_contents() -> None:
     assert (v.mass_kg, v.mass_min_kg, v.mass_max_kg) == (1900.0, 1400.0, 3000.0)
     assert v.n_gears == 9 and v.gear_ratios[0] > v.gear_ratios[-1]
     assert v.drag_coefficient == 0.36 and v.frontal_area_m2 == 2.6 and v.wheel_radius_m == 0.36
-    assert isinstance(c.estimator, EstimatorSettings) and c.estimator.method == "pea"
+    assert isinstance(c.estimator, EstimatorSettings) and c.estimator.method == "pea-series"
     assert isinstance(c.supervisor, SupervisorSettings) and c.supervisor == SupervisorSettings()
     assert isinstance(c.output, OutputSettings)
     assert c.bus.interface == "socketcan" and c.bus.bitrate == 500_000

@@ -121,7 +121,9 @@ vehicle:
   gear_equivalent_mass_kg: [528.0, 216.3, 118.1, 79.4, 59.3, 51.6, 47.9, 44.5, 42.2]
 
 estimator:
-  method: pea
+  # III-B (in-series): on the benchmark's tuning seeds (101-103) it beats the III-A output filter (pea) on
+  # realistic data, e.g. all-tarmac median mass error 2.6 % vs 11.4 % (see commit message for the table).
+  method: pea-series
   rate_hz: 100.0
 
 supervisor: {}

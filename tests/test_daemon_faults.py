@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import in_vcan_guest
 from test_daemon_state import frames, named, run_daemon
 
 from estimatord.config import Config, load_config
@@ -22,10 +23,12 @@ def cfg() -> Config:
 def test_stale_inputs_hold_the_mass_and_invalidate_the_gradient(cfg: Config, tmp_path: Path) -> None:
     from estimatord.sim import scenarios
 
-    res = scenarios.run_scenario("motorway", 2, config=cfg, duration_s=90.0)
+    res = scenarios.run_scenario("motorway", 1, config=cfg, duration_s=90.0)
     sig = np.asarray(res.signals)
     # 90 s of driving, then the bus goes silent for 3 s (the daemon runs 93 s of estimator time).
-    run = run_daemon(cfg, tmp_path / "state.json", 93.0, signals=sig, speed=10.0)
+    # In-process player and daemon share one interpreter: slower inside user-mode Linux's single slow CPU.
+    speed = 2.0 if in_vcan_guest() else 10.0
+    run = run_daemon(cfg, tmp_path / "state.json", 93.0, signals=sig, speed=speed)
     assert run.rc == 0
     mass = frames(run, "mass")
     grad = frames(run, "gradient")

@@ -104,8 +104,9 @@ class SupervisorSettings:
     # the mass information of M_N (Σ u_f², forgotten like M_N) is below this.
     max_rejected_share: float = 0.02
     # ... and once the PEA has caught up with its regressor: |M⁻¹(MΘ̂ - N)| (eq. 16, the distance to the
-    # regressor's least-squares solution) below this fraction of the inverse mass.
-    max_pea_lag_fraction: float = 0.005
+    # regressor's least-squares solution) below this fraction of the inverse mass. 0.001 (was 0.005): on the
+    # tuning seeds it lowers pea's median mass error (all-tarmac 11.4 -> 10.1 %, urban 12.8 -> 10.6 %).
+    max_pea_lag_fraction: float = 0.001
 
 
 @dataclass(frozen=True)

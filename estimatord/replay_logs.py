@@ -44,7 +44,7 @@ EXIT_OK: Final = 0
 EXIT_LOG_ERROR: Final = 1
 EXIT_USAGE: Final = 2
 
-#: CSV number formats of OUTPUT_COLUMNS: those of ``replay --signals`` (commands/replay.py write_estimates),
+#: CSV number formats of OUTPUT_COLUMNS, for both replay modes (``--signals`` and LOG...),
 #: written here with numpy (hours of driving are millions of rows).
 CSV_FORMATS: Final[tuple[str, ...]] = ("%.4f", "%.3f", "%.3f", "%.4f", "%.4f", "%d", "%d", "%d", "%.6g")
 

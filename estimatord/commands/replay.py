@@ -25,7 +25,8 @@ import numpy as np
 
 from estimatord.core.estimator import Estimator
 from estimatord.core.resample import resample
-from estimatord.core.types import ESTIMATORS, INPUT_INDEX, N_INPUTS, OUTPUT_COLUMNS
+from estimatord.core.types import ESTIMATORS, INPUT_INDEX, N_INPUTS
+from estimatord.replay_logs import write_estimates_csv
 
 MAX_REPORTED_LINES = 5
 
@@ -124,25 +125,6 @@ def _lines(lines: list[int]) -> str:
     return head + (", ..." if len(lines) > MAX_REPORTED_LINES else "")
 
 
-def write_estimates(fh: TextIO, t: np.ndarray, est: np.ndarray) -> None:
-    w = csv.writer(fh, lineterminator="\n")
-    w.writerow(OUTPUT_COLUMNS)
-    for ti, r in zip(t, est, strict=True):
-        w.writerow(
-            (
-                f"{ti:.4f}",
-                f"{r[0]:.3f}",
-                f"{r[1]:.3f}",
-                f"{r[2]:.4f}",
-                f"{r[3]:.4f}",
-                int(r[4]),
-                int(r[5]),
-                int(r[6]),
-                f"{r[7]:.6g}",
-            )
-        )
-
-
 def run(args: argparse.Namespace) -> int:
     if getattr(args, "logs", None):
         if args.signals is not None:
@@ -192,8 +174,7 @@ def run(args: argparse.Namespace) -> int:
     tg, xg = resample(table.t, table.x, 1.0 / estimator.dt)
     out = estimator.run(xg)
     try:
-        with open(args.out, "w", newline="", encoding="utf-8") as fh:
-            write_estimates(fh, tg, out)
+        write_estimates_csv(args.out, tg, out)
     except OSError as exc:
         print(f"estimatord replay: {args.out}: {exc}", file=sys.stderr)
         return 2

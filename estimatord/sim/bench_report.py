@@ -215,8 +215,8 @@ def write_report(outcome: BenchOutcome, outdir: str | Path, plots: bool = True) 
     lines.append(f"- **Evaluation seeds: {evaluation}** -- never used for tuning.")
     bs = ", ".join(f"{b:g} %" for b in plan.torque_scale_errors)
     lines.append(f"- Constant torque scale errors b: {bs}.")
-    lines.append("- True base mass 6-14 % above nominal; the estimator is told the configured vehicle, with "
-                 "the plant's true driveline equivalent masses where the configuration has none.")
+    lines.append("- True base mass 6-14 % above nominal; the estimator is told the configured vehicle "
+                 "(its driveline equivalent masses included), nothing of the plant's truth.")
     if outcome.overrides:
         lines.append(f"- Settings overridden for this run: {outcome.overrides}.")
     lines.append("\nFigures (see `estimatord/sim/bench.py`): mass error |estimate − truth|/truth after the "

@@ -216,7 +216,8 @@ def write_report(outcome: BenchOutcome, outdir: str | Path, plots: bool = True) 
     bs = ", ".join(f"{b:g} %" for b in plan.torque_scale_errors)
     lines.append(f"- Constant torque scale errors b: {bs}.")
     lines.append("- True base mass 6-14 % above nominal; the estimator is told the configured vehicle "
-                 "(its driveline equivalent masses included), nothing of the plant's truth.")
+                 "only, whose driveline equivalent masses come from the reference driveline's inertias (as a "
+                 "calibration would give them); no other truth of the plant.")
     if outcome.overrides:
         lines.append(f"- Settings overridden for this run: {outcome.overrides}.")
     lines.append("\nFigures (see `estimatord/sim/bench.py`): mass error |estimate − truth|/truth after the "

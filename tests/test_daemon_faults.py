@@ -27,7 +27,7 @@ def test_stale_inputs_hold_the_mass_and_invalidate_the_gradient(cfg: Config, tmp
     sig = np.asarray(res.signals)
     # 90 s of driving, then the bus goes silent for 3 s (the daemon runs 93 s of estimator time).
     # In-process player and daemon share one interpreter: slower inside user-mode Linux's single slow CPU.
-    speed = 2.0 if in_vcan_guest() else 10.0
+    speed = 1.0 if in_vcan_guest() else 10.0
     run = run_daemon(cfg, tmp_path / "state.json", 93.0, signals=sig, speed=speed)
     assert run.rc == 0
     mass = frames(run, "mass")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import subprocess
 import sys
 
-from conftest import TIMEOUT_SCALE
+from conftest import TIMEOUT_SCALE, in_vcan_guest
 
 
 def test_demo_runs_and_summarises() -> None:
@@ -21,7 +21,8 @@ def test_demo_runs_and_summarises() -> None:
             "--duration",
             "40",
             "--speed",
-            "20",
+            # Inside user-mode Linux's one slow CPU, 20x starves the in-process daemon of ticks.
+            "5" if in_vcan_guest() else "20",
             "--bus",
             "virtual",
             "--seed",

@@ -99,6 +99,8 @@ class DaemonOptions:
     bus_factory: Callable[[list[dict[str, Any]] | None], can.BusABC] | None = None
     notifier: SystemdNotifier | None = None
     install_signal_handlers: bool = True
+    #: The wall clock, for the saved state's time stamp only (all timing uses the event loop's clock).
+    wall_clock: Callable[[], float] = time.time
     #: Called after every tick with the daemon (the demo's display); must be cheap.
     on_tick: Callable[[Daemon], None] | None = None
     take_lock: bool = True
@@ -367,14 +369,15 @@ class Daemon:
         return await self._shutdown(rc, [stop, control, *side], bus_task)
 
     async def _shutdown(self, rc: int, tasks: list[asyncio.Task[Any]], bus_task: asyncio.Task[Any]) -> int:
-        t0 = time.monotonic()
+        clock = asyncio.get_running_loop().time
+        t0 = clock()
         self.health.state = DaemonState.STOPPING
         self.notifier.stopping(f"stopping ({self.stop_reason or 'fatal'})")
         for t in tasks:
             t.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
         # Tell the display we are going: one last status frame with DaemonState=STOPPING.
-        self._send_due(time.monotonic(), force_roles=("status",))
+        self._send_due(clock(), force_roles=("status",))
         saved = self._save_now(final=True)
         self.bus.close()
         bus_task.cancel()
@@ -384,7 +387,7 @@ class Daemon:
             reason=self.stop_reason or "fatal",
             exit_status=rc,
             state_saved=saved,
-            shutdown_ms=round((time.monotonic() - t0) * 1e3, 1),
+            shutdown_ms=round((clock() - t0) * 1e3, 1),
             **self._summary_fields(),
         )
         return rc
@@ -598,7 +601,7 @@ class Daemon:
 
     def loop_healthy(self, now: float | None = None) -> bool:
         """Ticks are progressing: the last one is no older than a few periods (and at least 1 s)."""
-        t = time.monotonic() if now is None else now
+        t = asyncio.get_running_loop().time() if now is None else now
         if self.ticker.ticks == 0:
             return False
         return t - self._last_tick_mono <= max(1.0, 10.0 * self.ticker.period)
@@ -690,17 +693,24 @@ class Daemon:
             mass_kg=mass,
             mass_std_kg=std,
             fingerprint=self.config.fingerprint(),
-            saved_at_unix=time.time(),
+            saved_at_unix=self.options.wall_clock(),
             adapted_s=self.pipeline.adapted_total_s,
         )
 
-    def _save_now(self, final: bool = False) -> bool:
+    def _to_save(self, final: bool = False) -> LearnedState | None:
+        """What to persist now (taken on the loop, between ticks), or None when nothing new is trusted."""
         st = self._learned()
+        if st is None or ((st.mass_kg, st.mass_std_kg) == self._last_saved and not final):
+            return None
+        return st
+
+    def _save_now(self, final: bool = False) -> bool:
+        return self._write_state(self._to_save(final))
+
+    def _write_state(self, st: LearnedState | None) -> bool:
         if st is None:
             return False
         key = (st.mass_kg, st.mass_std_kg)
-        if key == self._last_saved and not final:
-            return False
         try:
             save_state(self.state_path, st)
         except (OSError, ValueError) as exc:
@@ -717,8 +727,11 @@ class Daemon:
         loop = asyncio.get_running_loop()
         while True:
             await asyncio.sleep(interval)
-            # In a worker thread: fsync on flash can take tens of ms.
-            await loop.run_in_executor(None, self._save_now)
+            # The snapshot on the loop (the estimator is not touched from another thread); the write and
+            # its fsync in a worker thread: on flash that can take tens of ms.
+            st = self._to_save()
+            if st is not None:
+                await loop.run_in_executor(None, self._write_state, st)
 
 
 def _status_or_fault(x: float) -> int:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -69,14 +68,16 @@ class RingStats:
 class Ticker:
     """``await ticker.next()`` returns at each deadline ``start + n * period``.
 
-    ``clock`` must be the clock the event loop sleeps on (``time.monotonic`` for asyncio's default loop).
+    The clock is the running event loop's (``loop.time()``: monotonic time on asyncio's default loop,
+    virtual time on :class:`~estimatord.clock.VirtualClockLoop`); the ticker sleeps on that loop until
+    each deadline exactly (``call_at``), so both always agree.
     """
 
     def __init__(
         self,
         period_s: float,
         *,
-        clock: Callable[[], float] = time.monotonic,
+        clock: Callable[[], float] | None = None,
         window: int = 4096,
         catch_up: int = 0,
     ) -> None:
@@ -87,7 +88,7 @@ class Ticker:
         #: production loop; a time-scaled run (period shorter than the event loop's ~1 ms timer granularity)
         #: catches up so that estimator time stays locked to wall time × scale.
         self.catch_up = int(catch_up)
-        self._clock = clock
+        self._clock = clock if clock is not None else _loop_time
         self._start: float | None = None
         self._n = 0
         self.ticks = 0
@@ -117,7 +118,7 @@ class Ticker:
         deadline = self.next_deadline
         now = self._clock()
         if now < deadline:
-            await asyncio.sleep(deadline - now)
+            await _sleep_until(deadline)
             now = self._clock()
             # asyncio may wake a hair early (timer granularity); never run a tick before its deadline.
             while now < deadline:
@@ -141,3 +142,23 @@ class Ticker:
         self._n += 1
         self.ticks += 1
         return tick
+
+
+def _loop_time() -> float:
+    return asyncio.get_running_loop().time()
+
+
+async def _sleep_until(when: float) -> None:
+    """Sleep until the loop's clock reads ``when`` (``asyncio.sleep(when - now)`` would round the target)."""
+    loop = asyncio.get_running_loop()
+    fut: asyncio.Future[None] = loop.create_future()
+    handle = loop.call_at(when, _settle, fut)
+    try:
+        await fut
+    finally:
+        handle.cancel()
+
+
+def _settle(fut: asyncio.Future[None]) -> None:
+    if not fut.done():
+        fut.set_result(None)

@@ -1,6 +1,6 @@
-"""Stale inputs through the real daemon (in-process, virtual bus): when the traffic stops, the mass that
-was valid is broadcast as HELD with its value kept, the gradient as INVALID, and the status frame says the
-inputs timed out; the loop keeps ticking and broadcasting."""
+"""Stale inputs through the real daemon (in-process, virtual bus, virtual clock): when the traffic stops, the
+mass that was valid is broadcast as HELD with its value kept, the gradient as INVALID, and the status frame
+says the inputs timed out; the loop keeps ticking and broadcasting."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import in_vcan_guest
 from test_daemon_state import frames, named, run_daemon
 
 from estimatord.config import Config, load_config
@@ -26,9 +25,7 @@ def test_stale_inputs_hold_the_mass_and_invalidate_the_gradient(cfg: Config, tmp
     res = scenarios.run_scenario("motorway", 1, config=cfg, duration_s=90.0)
     sig = np.asarray(res.signals)
     # 90 s of driving, then the bus goes silent for 3 s (the daemon runs 93 s of estimator time).
-    # In-process player and daemon share one interpreter: slower inside user-mode Linux's single slow CPU.
-    speed = 1.0 if in_vcan_guest() else 10.0
-    run = run_daemon(cfg, tmp_path / "state.json", 93.0, signals=sig, speed=speed)
+    run = run_daemon(cfg, tmp_path / "state.json", 93.0, signals=sig)
     assert run.rc == 0
     mass = frames(run, "mass")
     grad = frames(run, "gradient")
@@ -44,3 +41,16 @@ def test_stale_inputs_hold_the_mass_and_invalidate_the_gradient(cfg: Config, tmp
     assert all(s["input_timeout"] == 1.0 for s in tail_s)
     assert all(int(s["reasons"]) & Reason.INPUT_INVALID for s in tail_s)
     assert named(run, "inputs_invalid")
+
+
+def test_the_virtual_clock_run_is_deterministic(cfg: Config, tmp_path: Path) -> None:
+    """Two runs of the same traffic give the same frames, value for value: nothing depends on how fast the
+    machine is (the property every test on the virtual clock relies on)."""
+    from estimatord.sim import scenarios
+
+    sig = np.asarray(scenarios.run_scenario("urban", 3, config=cfg, duration_s=20.0).signals)
+    a = run_daemon(cfg, tmp_path / "a.json", 21.0, signals=sig)
+    b = run_daemon(cfg, tmp_path / "b.json", 21.0, signals=sig)
+    assert a.rc == b.rc == 0
+    assert len(a.outputs) == len(b.outputs) > 300
+    assert a.outputs == b.outputs

@@ -9,8 +9,6 @@ import asyncio
 import io
 import json
 import math
-import subprocess
-import sys
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
@@ -21,7 +19,9 @@ import numpy as np
 import pytest
 import structlog
 from conftest import TIMEOUT_SCALE
+from daemon_support import daemon
 
+from estimatord.clock import run_virtual
 from estimatord.config import Config, load_config
 from estimatord.core.types import IN_DOOR_OPEN, IN_GEAR, IN_IGNITION, IN_V, N_INPUTS, EstimateStatus
 from estimatord.daemon import EXIT_ALREADY_RUNNING, EXIT_OK, Daemon, DaemonOptions
@@ -50,23 +50,19 @@ class Run:
         self.outputs: list[tuple[str, dict[str, float]]] = []
 
 
-def run_daemon(
-    cfg: Config,
-    state_file: Path,
-    seconds: float,
-    signals: np.ndarray | None = None,
-    speed: float = 5.0,
-) -> Run:
-    """The daemon for ``seconds`` of estimator time at ``speed``x, optionally fed a signal table."""
+def run_daemon(cfg: Config, state_file: Path, seconds: float, signals: np.ndarray | None = None) -> Run:
+    """The real daemon for ``seconds`` of estimator time on a virtual clock (in-process, python-can's virtual
+    bus, nothing depends on the machine's speed), optionally fed a signal table from the moment it is READY.
+    Its output frames are read back as a display would, at 5 ms intervals of that clock."""
     buf = io.StringIO()
     configure_logging("json", "debug", stream=buf)
     channel = f"st-{uuid.uuid4().hex[:8]}"
     run = Run()
 
     async def main() -> None:
+        loop = asyncio.get_running_loop()
         opts = DaemonOptions(
             state_file=state_file,
-            time_scale=speed,
             duration_s=seconds,
             interface="virtual",
             channel=channel,
@@ -78,14 +74,20 @@ def run_daemon(
         player = can.Bus(interface="virtual", channel=channel)
         dec = OutputDecoder(cfg)
 
-        def on_msg(m: can.Message) -> None:
-            role = dec.decode(m)
-            if role is not None:
-                vals = dec.latest(role)
-                assert vals is not None
-                run.outputs.append((role, vals))
+        def read_outputs() -> None:
+            while (m := listen.recv(0)) is not None:
+                role = dec.decode(m, now=loop.time())
+                if role is not None:
+                    vals = dec.latest(role, now=loop.time())
+                    assert vals is not None
+                    run.outputs.append((role, vals))
+            while player.recv(0) is not None:  # the daemon's frames reach the player's bus too
+                pass
 
-        notifier = can.Notifier(listen, [on_msg], loop=asyncio.get_running_loop())
+        async def listener() -> None:
+            while True:
+                read_outputs()
+                await asyncio.sleep(0.005)
 
         def send(m: can.Message) -> bool:
             player.send(m)
@@ -95,20 +97,20 @@ def run_daemon(
             if signals is None:
                 return
             await d.ready_event.wait()
-            await play_signals(cfg, send, signals, 0.01, speed=speed)
+            await play_signals(cfg, send, signals, 0.01)
 
-        feeder = asyncio.create_task(feed())
+        side = [asyncio.create_task(feed()), asyncio.create_task(listener())]
         try:
             run.rc = await d.run()
+            read_outputs()  # the last status frame, sent at shutdown
         finally:
-            feeder.cancel()
-            await asyncio.gather(feeder, return_exceptions=True)
-            await asyncio.sleep(0.05)
-            notifier.stop()
+            for t in side:
+                t.cancel()
+            await asyncio.gather(*side, return_exceptions=True)
             listen.shutdown()
             player.shutdown()
 
-    asyncio.run(main())
+    run_virtual(main())
     run.events = [json.loads(x) for x in buf.getvalue().splitlines() if x.startswith("{")]
     return run
 
@@ -179,33 +181,20 @@ def test_damaged_state_is_ignored_with_a_log_line(cfg: Config, tmp_path: Path, d
 
 
 def test_two_starts_at_once_never_corrupt_the_file(cfg: Config, tmp_path: Path) -> None:
+    """The second daemon starts only once the first has said READY (it holds the lock then): the second
+    must refuse, whatever the machine's speed; the first then stops on SIGTERM and saves."""
     p = tmp_path / "state.json"
     save_state(p, _state(cfg))
-    channel = f"st-{uuid.uuid4().hex[:8]}"
-    cmd = [
-        sys.executable,
-        "-m",
-        "estimatord",
-        "run",
-        "--interface",
-        "virtual",
-        "--channel",
-        channel,
-        "--state-file",
-        str(p),
-        "--log-format",
-        "json",
-        "--duration",
-        "2",
-    ]
-    procs = [
-        subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)
-    ]
-    results = [pr.communicate(timeout=300 * TIMEOUT_SCALE) for pr in procs]
-    codes = sorted(pr.returncode for pr in procs)
-    assert codes == [EXIT_OK, EXIT_ALREADY_RUNNING], results
-    loser = next(out for (out, _), pr in zip(results, procs, strict=True) if pr.returncode == 3)
-    assert "already_running" in loser
+    args = ["--interface", "virtual", "--channel", f"st-{uuid.uuid4().hex[:8]}", "--state-file", str(p)]
+    with daemon(args) as first:
+        assert first.wait_event("ready", 300 * TIMEOUT_SCALE) is not None, first.log_text()
+        with daemon(args) as second:
+            rc_second = second.proc.wait(300 * TIMEOUT_SCALE)
+            second.terminate()
+        assert rc_second == EXIT_ALREADY_RUNNING, second.log_text()
+        assert second.named("already_running"), second.log_text()
+        assert first.proc.poll() is None  # the refused start did not disturb the running one
+        assert first.terminate(timeout=60 * TIMEOUT_SCALE) == EXIT_OK, first.log_text()
     res = load_state(p, fingerprint=cfg.fingerprint(), mass_min_kg=1400, mass_max_kg=3000)
     assert res.state is not None and res.state.mass_kg == pytest.approx(2150.0)
     assert not [x for x in tmp_path.iterdir() if x.name.endswith(".tmp")]
@@ -221,7 +210,7 @@ def test_door_opening_at_standstill_makes_the_mass_suspect(cfg: Config, tmp_path
     sig[:, IN_IGNITION] = 1.0
     sig[:, IN_DOOR_OPEN] = 0.0
     sig[150:, IN_DOOR_OPEN] = 1.0
-    run = run_daemon(cfg, p, 3.0, signals=sig, speed=3.0)
+    run = run_daemon(cfg, p, 3.0, signals=sig)
     assert run.rc == EXIT_OK
     ev = named(run, "mass_suspect")
     assert ev and "door" in ev[0]["reason"], [e["event"] for e in run.events]

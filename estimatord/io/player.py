@@ -8,7 +8,6 @@ demo`` and the daemon's tests on vcan. ``corrupt`` lets a test damage chosen fra
 from __future__ import annotations
 
 import asyncio
-import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
@@ -42,7 +41,7 @@ async def play_signals(
     corrupt: Callable[[int, can.Message], bool] | None = None,
     wake_s: float = 0.002,
 ) -> PlayerProgress:
-    """Send the frames for ``signals[k]`` (row k at t = k·dt) at wall time t/speed after the start.
+    """Send the frames for ``signals[k]`` (row k at t = k·dt) at loop time t/speed after the start.
 
     ``send`` returns False when a frame could not go out (counted, not retried: a real ECU does not either).
     ``corrupt(k, msg)`` -> True flips a bit in that frame's last byte after packing, so a message with a
@@ -51,10 +50,11 @@ async def play_signals(
     packer = InputPacker(config)
     prog = progress if progress is not None else PlayerProgress()
     n = signals.shape[0]
-    t0 = time.monotonic()
+    clock = asyncio.get_running_loop().time  # the loop's clock: real, or virtual in the logic tests
+    t0 = clock()
     k = 0
     while k < n:
-        sim_now = (time.monotonic() - t0) * speed
+        sim_now = (clock() - t0) * speed
         k_end = min(n, int(sim_now / dt) + 1)
         while k < k_end:
             t = k * dt
@@ -85,14 +85,15 @@ async def play_frames(
     wake_s: float = 0.002,
 ) -> PlayerProgress:
     """Send time-stamped frames (``msg.timestamp`` = seconds from the start of the drive, as the
-    simulator's traffic has them) at wall time timestamp/speed after the start. ``progress.index`` counts
+    simulator's traffic has them) at loop time timestamp/speed after the start. ``progress.index`` counts
     frames; ``progress.sim_t`` is the drive time reached."""
     prog = progress if progress is not None else PlayerProgress()
-    t0 = time.monotonic()
+    clock = asyncio.get_running_loop().time
+    t0 = clock()
     it = iter(frames)
     pending: can.Message | None = next(it, None)
     while pending is not None:
-        sim_now = (time.monotonic() - t0) * speed
+        sim_now = (clock() - t0) * speed
         while pending is not None and pending.timestamp <= sim_now:
             msg = pending
             if corrupt is not None and corrupt(msg):

@@ -269,7 +269,9 @@ class ManagedBus:
             # data per frame: ten times the cost of one recv() inside user-mode Linux, three times natively.
             raw.setblocking(False)
             self._raw = raw
-        if fd >= 0 and not (self.rx_on_tick and self._raw is not None):
+        if self.rx_on_tick:
+            return None  # the owner drains the bus at each tick (poll): no reader, no notifier thread
+        if fd >= 0:
             loop.add_reader(fd, self._drain_raw if self._raw is not None else self._drain)
             self._fd = fd
         else:
@@ -310,13 +312,13 @@ class ManagedBus:
 
     # Called on the loop when the socket is readable: drain what is queued (bounded, so a flood cannot
     # starve the tick), decode each frame.
-    def _drain(self) -> None:
+    def _drain(self, limit: int = 256) -> None:
         bus = self.bus
         if bus is None:
             return
-        now = time.monotonic()
+        now = self._now()
         try:
-            for _ in range(256):
+            for _ in range(limit):
                 msg = bus.recv(0)
                 if msg is None:
                     return
@@ -325,9 +327,20 @@ class ManagedBus:
             self._on_rx_error(exc)
 
     def poll(self) -> None:
-        """Receive what is queued (``rx_on_tick`` mode; a no-op otherwise: frames arrive by themselves)."""
-        if self.rx_on_tick and self._raw is not None:
+        """Receive what is queued (``rx_on_tick`` mode; a no-op otherwise: frames arrive by themselves).
+
+        The only reader of the bus in that mode: the raw socket on socketcan, ``recv(0)`` on any other bus.
+        Every frame of the batch is stamped with one clock reading taken now (the tick's time)."""
+        if not self.rx_on_tick or self.bus is None:
+            return
+        if self._raw is not None:
             self._drain_raw(limit=4096)
+        else:
+            self._drain(limit=4096)
+
+    def _now(self) -> float:
+        """The event loop's clock (the daemon's one time source; virtual in the logic tests)."""
+        return self._loop.time() if self._loop is not None else time.monotonic()
 
     def _drain_raw(self, limit: int = 256) -> None:
         sock = self._raw
@@ -335,8 +348,8 @@ class ManagedBus:
             return
         channel = self.channel
         # One clock read per wake-up, not per frame (a system call each inside user-mode Linux): every frame
-        # of the batch had arrived by then. Received frames carry this monotonic time as their timestamp.
-        now = time.monotonic()
+        # of the batch had arrived by then. Received frames carry this loop time as their timestamp.
+        now = self._now()
         try:
             for _ in range(limit):
                 try:
@@ -370,7 +383,7 @@ class ManagedBus:
                 self._mark_fault("controller reported bus-off")
             return
         self.counters.rx_frames += 1
-        t = time.monotonic() if now is None else now
+        t = self._now() if now is None else now
         self.last_rx_monotonic = t
         try:
             self._on_message(msg, t)

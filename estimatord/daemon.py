@@ -106,9 +106,7 @@ class DaemonOptions:
     take_lock: bool = True
     channel: str | None = None  # overrides config.bus.channel
     interface: str | None = None  # overrides config.bus.interface
-    #: Bus link polling and reconnect backoff (s, real time).
-    #: socketcan: read the socket at each tick rather than on every frame (see ManagedBus.rx_on_tick).
-    rx_on_tick: bool = True
+    #: Bus link watching and reconnect backoff (s, on the loop's clock).
     link_poll_s: float = 0.2
     backoff_max_s: float = 2.0
 
@@ -163,6 +161,7 @@ class Daemon:
         #: Set when READY has been sent (warm-up done, loop about to tick): the demo starts its drive then.
         self.ready_event = asyncio.Event()
         self._ticks_at_ping = -1
+        self.watchdog_pings = 0  # WATCHDOG=1 messages sent
         self._last_tick_mono = 0.0
         self._stall_file = Path(os.environ[STALL_ENV]) if os.environ.get(STALL_ENV) else None
         self._lock: InstanceLock | None = None
@@ -188,7 +187,6 @@ class Daemon:
             on_up=self._on_link_up,
             poll_s=self.options.link_poll_s,
             backoff_max_s=self.options.backoff_max_s,
-            rx_on_tick=self.options.rx_on_tick,
         )
 
     # ------------------------------------------------------------------------------------------ set-up --
@@ -419,7 +417,7 @@ class Daemon:
                 return
 
     def _step(self, now: float) -> None:
-        self.bus.poll()  # socketcan: take the frames queued since the last tick (ManagedBus.rx_on_tick)
+        self.bus.poll()  # the frames queued since the last tick, stamped with this tick's time
         inputs, row, events = self.pipeline.tick(now)
         self.inputs = inputs
         self.row = row
@@ -617,13 +615,19 @@ class Daemon:
             ticks = self.ticker.ticks
             if ticks != self._ticks_at_ping and self.loop_healthy():
                 self.notifier.watchdog()
+                self.watchdog_pings += 1
                 self._ticks_at_ping = ticks
                 if withheld:
-                    self.log.info("watchdog_resumed")
+                    self.log.info("watchdog_resumed", pings_sent=self.watchdog_pings)
                     withheld = False
             elif not withheld:
                 withheld = True
-                self.log.error("loop_stalled", note="withholding watchdog pings", ticks=ticks)
+                self.log.error(
+                    "loop_stalled",
+                    note="withholding watchdog pings",
+                    ticks=ticks,
+                    pings_sent=self.watchdog_pings,
+                )
 
     def _status_text(self) -> str:
         h = self.health

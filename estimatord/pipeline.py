@@ -35,9 +35,11 @@ RESTORE_CONFIRM_S: Final = 20.0
 #: Below this speed the vehicle counts as standing (a door opening then may change the payload).
 STANDSTILL_MPS: Final = 0.5
 
-#: How the live daemon stamps a received frame ("arrival": as it comes; "tick": the time of the tick that
-#: drains it). The log replay uses the same by default, so that its result is what the daemon would send.
-LIVE_FRAME_STAMP: Final = "arrival"
+#: How the live daemon stamps a received frame: "tick", the time of the tick that drains it (ManagedBus.poll
+#: reads the bus once per tick and stamps the batch with one clock reading; "arrival" would be a receiver
+#: that stamps every frame as it comes). The log replay uses the same, so that its result is what the
+#: daemon would send.
+LIVE_FRAME_STAMP: Final = "tick"
 
 # Columns of an estimator row (OUTPUT_COLUMNS[1:]).
 R_MASS, R_MASS_STD, R_GRAD, R_GRAD_STD, R_MASS_STATUS, R_GRAD_STATUS, R_REASONS, R_COND = range(8)
@@ -167,16 +169,16 @@ class TickPipeline:
         chunk: int = 1 << 15,
         on_progress: Callable[[int], None] | None = None,
         t0: float | None = None,
-        stamp: str = "arrival",
+        stamp: str = LIVE_FRAME_STAMP,
     ) -> ReplayResult:
         """Run the pipeline over recorded frames (see the module docstring).
 
         If iterating ``frames`` raises (a truncated or garbled log), the estimates up to that point are kept:
         the result holds them and the exception in ``error``; nothing is raised.
 
-        ``stamp``: the arrival time the decoder sees for a frame: ``"arrival"`` its recorded time (a receiver
-        that stamps every frame as it comes), ``"tick"`` the time of the tick that first follows it (a
-        receiver that drains its socket once per tick and stamps the batch with that time)."""
+        ``stamp``: the arrival time the decoder sees for a frame: ``"tick"`` (the default, the daemon's
+        :data:`LIVE_FRAME_STAMP`) the time of the tick that first follows it (a receiver that drains its
+        socket once per tick and stamps the batch with that time), ``"arrival"`` its recorded time."""
         col = ReplayCollector(self, chunk=chunk, t0=t0, stamp=stamp)
         error: Exception | None = None
         n = 0

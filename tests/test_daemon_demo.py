@@ -1,12 +1,12 @@
-"""``estimatord demo`` end to end (short drive, fast, python-can's virtual bus): the real daemon estimates
-from the simulator's traffic, the display node decodes the broadcast, a summary closes the run."""
+"""``estimatord demo`` end to end (short drive on a virtual clock, python-can's virtual bus): the real daemon
+estimates from the simulator's traffic, the display node decodes the broadcast, a summary closes the run."""
 
 from __future__ import annotations
 
 import subprocess
 import sys
 
-from conftest import TIMEOUT_SCALE, in_vcan_guest
+from conftest import TIMEOUT_SCALE
 
 
 def test_demo_runs_and_summarises() -> None:
@@ -20,9 +20,8 @@ def test_demo_runs_and_summarises() -> None:
             "motorway",
             "--duration",
             "40",
-            "--speed",
-            # Inside user-mode Linux's one slow CPU, 20x starves the in-process daemon of ticks.
-            "5" if in_vcan_guest() else "20",
+            "--clock",
+            "virtual",  # simulated time: the same drive and the same estimates however busy the machine
             "--bus",
             "virtual",
             "--seed",
@@ -34,7 +33,7 @@ def test_demo_runs_and_summarises() -> None:
     )
     assert res.returncode == 0, res.stdout + res.stderr
     out = res.stdout
-    assert "scenario 'motorway'" in out and "virtual" in out
+    assert "scenario 'motorway'" in out and "a virtual clock on virtual" in out
     # Live lines (not a terminal here: one every 15 s of drive) with true and estimated values.
     live = [line for line in out.splitlines() if line.startswith("t ") and "mass true" in line]
     assert len(live) >= 2

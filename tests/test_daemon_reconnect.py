@@ -1,18 +1,22 @@
-"""ManagedBus: receive on the loop, non-blocking send, degraded on link loss, resume without restart.
+"""ManagedBus: receive when polled (once per tick), non-blocking send, degraded on link loss, resume without
+restart.
 
 The link is faked with a sysfs-like folder (flags/operstate/ifindex files) so the state machine is tested
-natively; the real interface deletion is in test_daemon_vcan.py.
+natively, on a virtual clock (the watch interval and the backoff are the loop's timers: the outcome cannot
+depend on the machine's speed); the real interface deletion is in test_daemon_vcan.py.
 """
 
 from __future__ import annotations
 
 import asyncio
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 
 import can
 import pytest
 
+from estimatord.clock import run_virtual
 from estimatord.io.reconnect import CAN_ERR_BUSOFF, CAN_ERR_FLAG, LinkState, ManagedBus, SysfsLink
 from estimatord.logging_setup import get_logger
 
@@ -35,6 +39,16 @@ def test_sysfs_link_problems(tmp_path: Path) -> None:
     assert "down" in (s.problem(5) or "")
     _link(tmp_path, "vcan9", oper="down")
     assert "carrier" in (s.problem(5) or "")
+
+
+async def _until(cond: Callable[[], bool], mb: ManagedBus, ticks: int = 500) -> bool:
+    """Tick (poll the bus, 10 ms of loop time) until ``cond`` holds; ``ticks`` bounds a failure only."""
+    for _ in range(ticks):
+        mb.poll()
+        if cond():
+            return True
+        await asyncio.sleep(0.01)
+    return cond()
 
 
 class _SysfsVirtual(ManagedBus):
@@ -75,20 +89,14 @@ def test_receive_send_degrade_resume(tmp_path: Path) -> None:
         peer = can.Bus(interface="virtual", channel=channel)
         try:
             peer.send(can.Message(arbitration_id=0x123, data=b"\x01"))
-            for _ in range(200):
-                if got:
-                    break
-                await asyncio.sleep(0.01)
+            assert not got  # nothing is read between ticks: the owner's poll is the only reader
+            assert await _until(lambda: bool(got), mb)
             assert got == [0x123]
             assert mb.send(can.Message(arbitration_id=0x3A0, data=b"\x00" * 8))
             assert peer.recv(1.0) is not None
             # The interface disappears: degraded, sends are dropped (counted), no exception.
             (tmp_path / channel / "flags").unlink()
-            for _ in range(200):
-                if mb.state is LinkState.DEGRADED:
-                    break
-                await asyncio.sleep(0.01)
-            assert mb.state is LinkState.DEGRADED
+            assert await _until(lambda: mb.state is LinkState.DEGRADED, mb)
             assert not mb.send(can.Message(arbitration_id=0x3A0))
             assert mb.counters.tx_dropped == 1
             await asyncio.sleep(0.2)  # retrying with backoff meanwhile
@@ -98,10 +106,7 @@ def test_receive_send_degrade_resume(tmp_path: Path) -> None:
             await asyncio.wait_for(mb.up_event.wait(), 5)
             assert mb.counters.reconnects == 1 and len(ups) == 2
             peer.send(can.Message(arbitration_id=0x124, data=b"\x02"))
-            for _ in range(200):
-                if len(got) == 2:
-                    break
-                await asyncio.sleep(0.01)
+            assert await _until(lambda: len(got) == 2, mb)
             assert got == [0x123, 0x124]
         finally:
             peer.shutdown()
@@ -110,7 +115,7 @@ def test_receive_send_degrade_resume(tmp_path: Path) -> None:
             with pytest.raises(asyncio.CancelledError):
                 await task
 
-    asyncio.run(main())
+    run_virtual(main())
     kinds = [s for s, _ in states]
     assert kinds[:3] == [LinkState.UP, LinkState.DEGRADED, LinkState.UP]
     assert "does not exist" in states[1][1]
@@ -127,17 +132,14 @@ def test_bus_off_error_frame_degrades(tmp_path: Path) -> None:
         task = asyncio.create_task(mb.run())
         await asyncio.wait_for(mb.up_event.wait(), 5)
         mb._deliver(can.Message(arbitration_id=CAN_ERR_FLAG | CAN_ERR_BUSOFF, is_error_frame=True))
-        for _ in range(100):
-            if mb.counters.reconnects:
-                break
-            await asyncio.sleep(0.01)
+        assert await _until(lambda: mb.counters.reconnects > 0, mb)
         mb.close()
         task.cancel()
         with pytest.raises(asyncio.CancelledError):
             await task
         return mb
 
-    mb = asyncio.run(main())
+    mb = run_virtual(main())
     assert mb.counters.bus_off == 1 and mb.counters.rx_error_frames == 1
     assert mb.counters.reconnects == 1 and "bus-off" in mb.counters.last_fault
 
@@ -158,10 +160,7 @@ def test_decoder_exception_does_not_stop_receiving(tmp_path: Path) -> None:
         peer = can.Bus(interface="virtual", channel=channel)
         for i in range(3):
             peer.send(can.Message(arbitration_id=i))
-        for _ in range(200):
-            if len(seen) == 3:
-                break
-            await asyncio.sleep(0.01)
+        assert await _until(lambda: len(seen) == 3, mb)
         peer.shutdown()
         mb.close()
         task.cancel()
@@ -169,6 +168,6 @@ def test_decoder_exception_does_not_stop_receiving(tmp_path: Path) -> None:
             await task
         return mb
 
-    mb = asyncio.run(main())
+    mb = run_virtual(main())
     assert seen == [0, 1, 2] and mb.counters.extra["decode_exceptions"] == 3
     assert mb.state is LinkState.CLOSED

@@ -234,7 +234,7 @@ def test_replay_equals_daemon_broadcast(
     last_us = round((frames[-1].timestamp - t0) * 1e6)
     while k * dt_us <= last_us:
         while i < len(frames) and round((frames[i].timestamp - t0) * 1e6) <= k * dt_us:
-            daemon.decoder.decode(frames[i], now=round((frames[i].timestamp - t0) * 1e6) * 1e-6)
+            daemon.decoder.decode(frames[i], now=k * dt_us * 1e-6)  # stamped with the tick that drains it
             i += 1
         tick[0] = k
         daemon._step(k * dt_us * 1e-6)

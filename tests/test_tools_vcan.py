@@ -113,6 +113,35 @@ def _wait_for(pred: Any, timeout: float) -> bool:
     return bool(pred())
 
 
+def _records(lines: list[str]) -> list[dict[str, Any]]:
+    out = []
+    for ln in list(lines):
+        if ln.startswith("{"):
+            with contextlib.suppress(json.JSONDecodeError):
+                out.append(json.loads(ln))
+    return out
+
+
+def _past_every_timeout(config: Config, lines: list[str]) -> bool:
+    """A state line later than each output frame's last arrival plus that frame's timeout."""
+    recs = _records(lines)
+    frames = [r for r in recs if r.get("event") == "frame"]
+    last_state_t = max((r["t"] for r in recs if "event" not in r), default=-math.inf)
+    for role in ("mass", "gradient", "status"):
+        ts = [f["t"] for f in frames if f["role"] == role]
+        timeout = config.messages[config.outputs[role].message].timeout_s
+        if not ts or last_state_t <= max(ts) + timeout + 1e-3:
+            return False
+    return True
+
+
+def _rejection_shown(lines: list[str]) -> bool:
+    recs = _records(lines)
+    return any(r.get("event") == "rejected" for r in recs) and any(
+        "event" not in r and r.get("rejected", {}).get("bad_checksum", 0) >= 1 for r in recs
+    )
+
+
 def test_simulate_daemon_display(vcan_channel: str, tmp_path: Path) -> None:
     config = load_config(None)
     ids = {config.messages[f.message].frame_id: role for role, f in config.outputs.items()}
@@ -180,15 +209,14 @@ def test_simulate_daemon_display(vcan_channel: str, tmp_path: Path) -> None:
             assert "played urban seed 2" in sim.stdout
             rc = d.terminate()
             assert rc == 0, d.log_text()[-3000:]
-            mass_timeout = config.messages[config.outputs["mass"].message].timeout_s
-            # Let the display see the silence, then a frame with a bad checksum (an ESTD_Mass of garbage).
-            time.sleep(max(1.0, 3 * mass_timeout) * TIMEOUT_SCALE)
+            # Wait until the display has shown the silence (every role past its own timeout), then send a
+            # frame with a bad checksum (an ESTD_Mass of garbage) and wait until a state line counts it.
+            assert _wait_for(lambda: _past_every_timeout(config, disp.lines), wait), "display never timed out"
             mass_id = config.messages[config.outputs["mass"].message].frame_id
             subprocess.run(
                 ["cansend", vcan_channel, f"{mass_id:03X}#0011223344556677"], check=True, timeout=30
             )
-            assert _wait_for(lambda: any('"rejected"' in ln for ln in disp.lines), 10.0 * TIMEOUT_SCALE)
-            time.sleep(0.5)
+            assert _wait_for(lambda: _rejection_shown(disp.lines), wait), "rejection never shown"
         finally:
             d.kill()
         rc_disp, err_disp = disp.stop()

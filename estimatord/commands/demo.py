@@ -53,6 +53,13 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument("--config", default=None, help="configuration (default: the embedded reference vehicle)")
     p.add_argument("--duration", type=float, default=None, help="cut the drive after this many seconds")
+    p.add_argument(
+        "--clock",
+        choices=("real", "virtual"),
+        default="real",
+        help="virtual: the drive in simulated time, as fast as the machine goes and the same every run "
+        "(in-process virtual bus; --speed is ignored)",
+    )
     p.add_argument("--verbose", action="store_true", help="show the daemon's log (stderr)")
     p.set_defaults(func=run)
 
@@ -178,11 +185,15 @@ async def run_demo(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
         "console" if sys.stderr.isatty() else "json", "info" if args.verbose else "warning", stream=sys.stderr
     )
     config = load_config(args.config)
-    if args.bus == "vcan" or (args.bus == "auto" and vcan0_usable()):
+    virtual_clock = args.clock == "virtual"
+    if virtual_clock and args.bus == "vcan":
+        print("estimatord demo: --clock virtual runs on the in-process bus, not vcan", file=sys.stderr)
+        return 2
+    if args.bus == "vcan" or (args.bus == "auto" and not virtual_clock and vcan0_usable()):
         interface, channel = "socketcan", "vcan0"
     else:
         interface, channel = "virtual", f"estimatord-demo-{os.getpid()}"
-    speed = float(args.speed)
+    speed = 1.0 if virtual_clock else float(args.speed)
     if not speed > 0:
         print("estimatord demo: --speed must be positive", file=sys.stderr)
         return 2
@@ -192,7 +203,8 @@ async def run_demo(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
     duration = float(drive.t_s[-1] - drive.t_s[0])
     out.write(
         f"estimatord demo: scenario {drive.name!r} (seed {args.seed}), {duration:.0f} s of driving at "
-        f"{speed:g}x on {interface} {channel}; simulated in {t_sim:.1f} s; daemon warming up...\n"
+        f"{'a virtual clock' if virtual_clock else f'{speed:g}x'} on {interface} {channel}; "
+        f"simulated in {t_sim:.1f} s; daemon warming up...\n"
     )
     out.flush()
 
@@ -212,13 +224,15 @@ async def run_demo(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
         decoder = OutputDecoder(config)
         loop = asyncio.get_running_loop()
 
-        def on_output(msg: can.Message) -> None:
-            decoder.decode(msg)
+        def read_outputs() -> None:
+            # Polled on the loop's clock (no reader thread): the same with a real or a virtual clock. The
+            # player's bus also receives the daemon's frames; read and drop them (an unread virtual bus
+            # queues everything for the whole drive).
+            while (msg := display_bus.recv(0)) is not None:
+                decoder.decode(msg, now=loop.time())
+            while player_bus.recv(0) is not None:
+                pass
 
-        notifier = can.Notifier(display_bus, [on_output], loop=loop)
-        # The player's bus also receives the daemon's frames; read and drop them (an unread virtual bus
-        # queues everything for the whole drive).
-        drain = can.Notifier(player_bus, [lambda m: None], loop=loop)
         progress = PlayerProgress()
         view = LiveView(out)
         errors: list[tuple[float, float, float, float, float]] = []  # t, mass err, grad err, mass st, grad st
@@ -237,10 +251,12 @@ async def run_demo(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
             )
             try:
                 while not play.done():
-                    await asyncio.sleep(0.1)
+                    for _ in range(10):
+                        await asyncio.sleep(0.01)
+                        read_outputs()
                     k = min(int(progress.sim_t / drive.dt), len(drive.t_s) - 1)
-                    m = decoder.latest("mass") or {}
-                    g = decoder.latest("gradient") or {}
+                    m = decoder.latest("mass", now=loop.time()) or {}
+                    g = decoder.latest("gradient", now=loop.time()) or {}
                     tm, tg = float(drive.mass_kg[k]), float(drive.gradient_pct[k])
                     em, sm = m.get("value", math.nan), m.get("std", math.nan)
                     eg, sg = g.get("value", math.nan), g.get("std", math.nan)
@@ -273,8 +289,6 @@ async def run_demo(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
         finally:
             shower.cancel()
             await asyncio.gather(shower, return_exceptions=True)
-            notifier.stop()
-            drain.stop()
             display_bus.shutdown()
             player_bus.shutdown()
     _summary(out, drive, daemon, errors, progress)
@@ -320,6 +334,10 @@ def run(args: argparse.Namespace) -> int:
                 print(f"{name:14s} {description}")
         return 0
     try:
+        if args.clock == "virtual":
+            from estimatord.clock import run_virtual
+
+            return run_virtual(run_demo(args))
         return asyncio.run(run_demo(args))
     except KeyboardInterrupt:
         return 130

@@ -1,13 +1,15 @@
-"""A CAN bus that survives its interface: receive through asyncio, send without blocking, reconnect.
+"""A CAN bus that survives its interface: receive once per tick, send without blocking, reconnect.
 
 :class:`ManagedBus` owns one python-can bus at a time. It
 
-- receives on the event loop without threads where the bus has a file descriptor (socketcan): the same
-  ``loop.add_reader`` that ``can.Notifier(loop=...)`` uses, but draining the socket per wake-up and catching
-  the error that a vanished interface raises from ``recv`` (python-can's notifier lets that escape into the
-  event loop's exception handler, where reconnect logic never sees it). Buses without a descriptor
-  (python-can's ``virtual`` interface) go through ``can.Notifier`` with its reader thread, handing frames to
-  the loop;
+- receives only when its owner calls :meth:`ManagedBus.poll`, once per control tick: it is then the one
+  reader of the bus (no ``loop.add_reader``, no ``can.Notifier`` thread), drains what the kernel (or
+  python-can's in-process ``virtual`` bus) has queued since the last tick, and stamps the whole batch with
+  one reading of the event loop's clock (``pipeline.LIVE_FRAME_STAMP``). On classic socketcan it reads
+  ``struct can_frame`` straight from python-can's own socket (its kernel filters are set on it): python-can's
+  ``recv`` costs a ``select`` and a ``recvmsg`` with ancillary data per frame. The estimator only looks at
+  its inputs at its ticks, so the values are the same as with a reader per frame; arrival stamps are late
+  by at most one tick (against message timeouts of several cycles), and the loop wakes at the tick rate;
 - sends with ``timeout=0``: a full transmit queue (no other node acknowledging, bus-off) drops the frame and
   counts it, it never blocks the control loop;
 - watches the link: on socketcan ``/sys/class/net/<channel>`` (gone, administratively down, carrier lost as on
@@ -137,7 +139,6 @@ class ManagedBus:
         backoff_min_s: float = 0.1,
         backoff_max_s: float = 2.0,
         sysfs_root: Path = Path("/sys/class/net"),
-        rx_on_tick: bool = False,
     ) -> None:
         self._open_bus = open_bus
         self.channel = channel
@@ -156,15 +157,8 @@ class ManagedBus:
         self._fault: str | None = None
         self._fault_event = asyncio.Event()
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._fd: int | None = None
-        self._notifier: can.Notifier | None = None
         self._ifindex: int | None = None
         self._raw: socket.socket | None = None
-        #: Read a socketcan socket only when the owner calls :meth:`poll` (once per control tick) instead of
-        #: waking the event loop for every frame: the estimator only looks at the inputs at its ticks, so
-        #: the values are the same; arrival stamps are late by at most one tick (against message timeouts
-        #: of several cycles), and the loop wakes at the tick rate instead of the frame rate.
-        self.rx_on_tick = rx_on_tick
         self._stopped = False
         self.up_event = asyncio.Event()
         self.last_rx_monotonic: float = 0.0
@@ -252,8 +246,6 @@ class ManagedBus:
         self.bus = bus
         self._fault = None
         self._fault_event.clear()
-        loop = self._loop
-        assert loop is not None
         fd = -1
         with contextlib.suppress(NotImplementedError, AttributeError, OSError):
             fd = bus.fileno()
@@ -264,31 +256,12 @@ class ManagedBus:
             and raw.fileno() == fd
             and bus.protocol != can.CanProtocol.CAN_FD
         ):
-            # Classic CAN on socketcan: read and write struct can_frame on python-can's own socket (its kernel
-            # filters are set on it). python-can's recv() costs a select() and a recvmsg() with ancillary
-            # data per frame: ten times the cost of one recv() inside user-mode Linux, three times natively.
             raw.setblocking(False)
             self._raw = raw
-        if self.rx_on_tick:
-            return None  # the owner drains the bus at each tick (poll): no reader, no notifier thread
-        if fd >= 0:
-            loop.add_reader(fd, self._drain_raw if self._raw is not None else self._drain)
-            self._fd = fd
-        else:
-            self._notifier = can.Notifier(bus, [_Listener(self)], timeout=0.1, loop=loop)
         return None
 
     def _close(self) -> None:
-        loop = self._loop
-        if self._fd is not None and loop is not None:
-            with contextlib.suppress(Exception):
-                loop.remove_reader(self._fd)
-        self._fd = None
         self._raw = None
-        if self._notifier is not None:
-            with contextlib.suppress(Exception):
-                self._notifier.stop(timeout=0.5)
-            self._notifier = None
         if self.bus is not None:
             with contextlib.suppress(Exception):
                 self.bus.shutdown()
@@ -310,9 +283,21 @@ class ManagedBus:
             self._fault = reason
             self._fault_event.set()
 
-    # Called on the loop when the socket is readable: drain what is queued (bounded, so a flood cannot
-    # starve the tick), decode each frame.
-    def _drain(self, limit: int = 256) -> None:
+    def poll(self) -> None:
+        """Receive what is queued since the last call (the owner calls this once per tick). Every frame of
+        the batch is stamped with one clock reading taken now."""
+        if self.bus is None:
+            return
+        if self._raw is not None:
+            self._drain_raw()
+        else:
+            self._drain()
+
+    def _now(self) -> float:
+        """The event loop's clock (the daemon's one time source; virtual in the logic tests)."""
+        return self._loop.time() if self._loop is not None else time.monotonic()
+
+    def _drain(self, limit: int = 4096) -> None:
         bus = self.bus
         if bus is None:
             return
@@ -326,23 +311,7 @@ class ManagedBus:
         except (can.CanError, OSError, ValueError) as exc:
             self._on_rx_error(exc)
 
-    def poll(self) -> None:
-        """Receive what is queued (``rx_on_tick`` mode; a no-op otherwise: frames arrive by themselves).
-
-        The only reader of the bus in that mode: the raw socket on socketcan, ``recv(0)`` on any other bus.
-        Every frame of the batch is stamped with one clock reading taken now (the tick's time)."""
-        if not self.rx_on_tick or self.bus is None:
-            return
-        if self._raw is not None:
-            self._drain_raw(limit=4096)
-        else:
-            self._drain(limit=4096)
-
-    def _now(self) -> float:
-        """The event loop's clock (the daemon's one time source; virtual in the logic tests)."""
-        return self._loop.time() if self._loop is not None else time.monotonic()
-
-    def _drain_raw(self, limit: int = 256) -> None:
+    def _drain_raw(self, limit: int = 4096) -> None:
         sock = self._raw
         if sock is None:
             return
@@ -398,16 +367,3 @@ class ManagedBus:
             self._mark_fault(f"receive failed: {exc}")
         else:
             self.counters.extra["rx_errors"] = self.counters.extra.get("rx_errors", 0) + 1
-
-
-class _Listener(can.Listener):
-    """For buses without a file descriptor: frames arrive on the loop through can.Notifier."""
-
-    def __init__(self, owner: ManagedBus) -> None:
-        self._owner = owner
-
-    def on_message_received(self, msg: can.Message) -> None:
-        self._owner._deliver(msg)
-
-    def on_error(self, exc: Exception) -> None:
-        self._owner._on_rx_error(exc)

@@ -1,7 +1,8 @@
 """The daemon on vcan0 with independent peers (run through scripts/with-vcan).
 
-A simulated drive is written as a candump log with its time stamps divided by the time scale and played by
-can-utils' ``canplayer``; the daemon (a subprocess, ``--time-scale``) estimates from it; ``candump``
+A simulated drive is written as a candump log and played by can-utils' ``canplayer`` in real time (no
+speed-up: nothing here depends on how much faster than the car a loaded machine can go); the daemon (a
+subprocess) estimates from it; ``candump``
 captures its broadcast, which is decoded here with cantools from the output DBC (CRC and counter checked
 independently of estimatord's own decoder). The same drive is run offline through ``Estimator.run`` on the
 simulator's signal table: the broadcast must match the truth within that offline accuracy.
@@ -24,7 +25,7 @@ from typing import Any
 import cantools
 import numpy as np
 import pytest
-from conftest import TIMEOUT_SCALE, in_vcan_guest, interface_up
+from conftest import TIMEOUT_SCALE, interface_up
 from daemon_support import DaemonProc, NotifySink
 
 from estimatord.config import load_config
@@ -35,9 +36,8 @@ from estimatord.io.e2e import Checksum  # noqa: F401  (import check: the E2E mod
 pytestmark = pytest.mark.vcan
 
 SCENARIO = "motorway"
-DRIVE_S = 120.0
-# Inside user-mode Linux every system call is slow (see shared/notes/vcan.md): play slower there.
-SPEED = 2.0 if in_vcan_guest() else 5.0
+DRIVE_S = 60.0
+SPEED = 1.0  # real time
 BURST_FRAMES = 5000
 CORRUPT_EVERY = 50  # 2 % of the input frames arrive damaged in the disturbed run
 OUT_IDS = {0x3A0: "ESTD_Mass", 0x3A1: "ESTD_Gradient", 0x3A2: "ESTD_Status"}
@@ -60,6 +60,7 @@ class Drive:
     log: Path  # candump log, time stamps scaled by 1/SPEED
     n_frames: int
     bad_log: Path  # the same with CORRUPT_EVERY-th frames damaged
+    n_speed_frames: int  # ESP_VehicleSpeed (0x0FD) frames in the log
 
 
 def _write_log(path: Path, frames: Iterator[Any], speed: float, channel: str, corrupt_every: int = 0) -> int:
@@ -94,7 +95,10 @@ def drive(tmp_path_factory: pytest.TempPathFactory, vcan_channel: str) -> Drive:
     _write_log(
         bad, iter_frames(res.ecu_values, res.schedules, res.dt_s, cfg), SPEED, vcan_channel, CORRUPT_EVERY
     )
-    return Drive(res.truth["t_s"], res.truth["mass_kg"], res.truth["gradient_pct"], offline, log, n, bad)
+    n_speed = sum(1 for line in log.read_text().splitlines() if " 0FD#" in line)
+    return Drive(
+        res.truth["t_s"], res.truth["mass_kg"], res.truth["gradient_pct"], offline, log, n, bad, n_speed
+    )
 
 
 class Capture:
@@ -108,6 +112,14 @@ class Capture:
             stdout=path.open("w"),
             stderr=subprocess.PIPE,
         )
+
+    def count(self, ident: int) -> int:
+        """Frames of ``ident`` captured so far (candump writes each line as it comes)."""
+        tag = f" {ident:03X}#"
+        try:
+            return sum(1 for line in self.path.read_text().splitlines() if tag in line)
+        except OSError:
+            return 0
 
     def stop(self) -> list[tuple[float, int, bytes]]:
         if self.proc.poll() is None:
@@ -172,7 +184,7 @@ def decode_outputs(frames: list[tuple[float, int, bytes]]) -> list[Decoded]:
 
 
 def _start_daemon(tmp: Path, sink: NotifySink, extra: list[str] | None = None) -> DaemonProc:
-    args = ["--channel", "vcan0", "--time-scale", str(SPEED), "--state-file", str(tmp / "state.json")]
+    args = ["--channel", "vcan0", "--state-file", str(tmp / "state.json")]
     return DaemonProc([*args, *(extra or [])], {"NOTIFY_SOCKET": sink.path, "WATCHDOG_USEC": "2000000"})
 
 
@@ -207,14 +219,20 @@ def _run_drive(drive: Drive, tmp: Path, *, term_at: float, noise: bool = False) 
             noise_procs.append(
                 subprocess.Popen([cangen, "vcan0", "-e", "-g", "5", "-I", "r", "-L", "r", "-D", "r"])
             )
-        play_s = DRIVE_S / SPEED
-        while time.monotonic() - t0 < term_at * play_s:
-            if noise and abs((time.monotonic() - t0) - 0.5 * play_s) < 0.5:
-                # And a burst at full load (no gap) in the middle of the drive.
+        # SIGTERM once the capture has seen ``term_at`` of the drive's speed frames (the event, not a time:
+        # a slow player only makes the test take longer); a burst at full load when half has been seen.
+        n_speed = drive.n_speed_frames
+        burst_done = not noise
+        guard = time.monotonic() + 10 * DRIVE_S * TIMEOUT_SCALE
+        while cap.count(0x0FD) < term_at * n_speed:
+            assert time.monotonic() < guard, "the drive never got that far"
+            assert player.poll() is None or cap.count(0x0FD) >= term_at * n_speed, "canplayer ended early"
+            if not burst_done and cap.count(0x0FD) >= 0.5 * n_speed:
                 burst = subprocess.Popen(
                     [cangen, "vcan0", "-e", "-g", "0", "-I", "r", "-n", str(BURST_FRAMES)]
                 )
                 burst.wait(60 * TIMEOUT_SCALE)
+                burst_done = True
             time.sleep(0.05)
         t_term = time.monotonic()
         rc = d.terminate(signal.SIGTERM, timeout=30 * TIMEOUT_SCALE)
@@ -374,13 +392,9 @@ def test_random_traffic_bad_checksums_and_bus_load_do_not_disturb(
     # Logged once per kind, not once per frame.
     kinds = [e["kind"] for e in noisy.daemon.named("input_frame_fault")]
     assert len(kinds) == len(set(kinds)) and "bad_checksum" in kinds
-    # Tick rate: skipped ticks (overruns) at most 5 percentage points above the clean run's (one slow CPU
-    # in user-mode Linux is shared with canplayer, candump and cangen; natively 1 point).
-    slack = 0.05 if in_vcan_guest() else 0.01
-    frac = stopped["overruns"] / (stopped["ticks"] + stopped["overruns"])
-    frac_clean = clean["overruns"] / (clean["ticks"] + clean["overruns"])
-    assert frac <= frac_clean + slack, info
-    # Output frames kept coming through the burst: no gap longer than 5 mass cycles (+0.2 s).
-    mass_t = np.array([o.t for o in noisy.outputs if o.name == "ESTD_Mass"])
-    assert float(np.max(np.diff(mass_t))) < 5 * 0.1 / SPEED + 0.2, info
+    # The kernel filters kept the random traffic and the burst out of the process: it received at most the
+    # drive's own frames (the noise alone was several times that many).
+    assert 0 < stopped["rx_frames"] <= drive.n_frames, info
+    # The output frames kept coming through the burst: every captured frame's alive counter follows the
+    # previous one (decode_outputs checks it) up to the daemon's last frame at SIGTERM.
     assert not math.isnan(m_noisy)

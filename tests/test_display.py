@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import io
 import json
-import threading
 import time
 
 import can
@@ -106,44 +105,67 @@ def test_reason_names_and_slope() -> None:
     assert slope_indicator(None) == "?" * 9
 
 
-def test_run_display_json_over_virtual_bus(config: Config) -> None:
-    """The receive loop: frames sent on a python-can virtual bus, JSON lines out, frame events included."""
-    chan = f"display-test-{time.monotonic_ns()}"
-    rx = can.Bus(interface="virtual", channel=chan)
-    tx = can.Bus(interface="virtual", channel=chan)
+class ScriptedBus:
+    """Frames due at given times on a virtual clock: ``recv(timeout)`` returns the next one if it is due
+    within ``timeout``, moving the clock to its time, else lets ``timeout`` pass. Deterministic: the
+    display's receive loop runs on this clock, whatever the machine's load."""
+
+    def __init__(self, schedule: list[tuple[float, can.Message]]) -> None:
+        self.t = 0.0
+        self.schedule = sorted(schedule, key=lambda x: x[0])
+
+    def clock(self) -> float:
+        return self.t
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        wait = 0.0 if timeout is None else timeout
+        if self.schedule and self.schedule[0][0] <= self.t + wait:
+            due, msg = self.schedule.pop(0)
+            self.t = max(self.t, due)
+            return msg
+        self.t += wait
+        return None
+
+
+def test_run_display_json_over_a_scripted_bus(config: Config) -> None:
+    """The receive loop on a virtual clock: frames every 50 ms, then a damaged one, then silence; JSON lines
+    out, frame events included, "no data" once the last good frame is older than its timeout."""
     pk, dec = OutputPacker(config), OutputDecoder(config)
+    schedule: list[tuple[float, can.Message]] = []
+    for i in range(5):
+        for m in (
+            pk.pack_mass(2100.0 + i, 9.0, EstimateStatus.VALID, t=i * 0.05),
+            pk.pack_gradient(-3.0, 0.2, EstimateStatus.VALID, t=i * 0.05),
+            pk.pack_status(0, 30.0, DaemonState.RUNNING, t=i * 0.05),
+        ):
+            assert m is not None
+            schedule.append((i * 0.05, m))
+    bad = pk.pack_mass(1.0, 1.0, EstimateStatus.VALID, t=0.25)
+    assert bad is not None
+    bad.data = bytes(bad.data[:7]) + bytes([bad.data[7] ^ 0x01])
+    schedule.append((0.25, bad))
+    bus = ScriptedBus(schedule)
     out = io.StringIO()
-    th = threading.Thread(
-        target=run_display,
-        args=(rx, dec),
-        kwargs={"mode": "json", "interval_s": 0.05, "duration_s": 1.2, "frames": True, "out": out},
+    rc = run_display(
+        bus,  # type: ignore[arg-type]
+        dec,
+        mode="json",
+        interval_s=0.05,
+        duration_s=1.2,
+        frames=True,
+        out=out,
+        clock=bus.clock,
     )
-    th.start()
-    try:
-        for i in range(5):
-            for m in (
-                pk.pack_mass(2100.0 + i, 9.0, EstimateStatus.VALID),
-                pk.pack_gradient(-3.0, 0.2, EstimateStatus.VALID),
-                pk.pack_status(0, 30.0, DaemonState.RUNNING),
-            ):
-                assert m is not None
-                tx.send(m)
-            time.sleep(0.05)
-        bad = pk.pack_mass(1.0, 1.0, EstimateStatus.VALID)
-        assert bad is not None
-        bad.data = bytes(bad.data[:7]) + bytes([bad.data[7] ^ 0x01])
-        tx.send(bad)
-    finally:
-        th.join(timeout=10)
-        tx.shutdown()
-        rx.shutdown()
+    assert rc == 0
     recs = [json.loads(line) for line in out.getvalue().splitlines()]
     frames = [r for r in recs if r.get("event") == "frame" and r["role"] == "mass"]
     assert [round(f["values"]["value"]) for f in frames] == [2100, 2101, 2102, 2103, 2104]
     assert any(r.get("event") == "rejected" and "bad_checksum" in r["kinds"] for r in recs)
     states = [r for r in recs if "mass" in r and "event" not in r]
     assert any(s["mass"]["value"] == pytest.approx(2104.0) for s in states)
-    # Nothing was sent in the last ~0.6 s of the run: the final state is "no data", not the last number.
+    # Nothing was sent after 0.25 s of the 1.2 s run: the final state is "no data", not the last number.
+    timeout = config.messages[config.outputs["mass"].message].timeout_s
+    assert states[-1]["t"] > 0.2 + timeout
     assert states[-1]["mass"]["state"] == "no data" and states[-1]["mass"]["value"] is None
     assert states[-1]["rejected"] == {"bad_checksum": 1}
 

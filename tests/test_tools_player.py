@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import threading
 import time
 from pathlib import Path
 
@@ -63,24 +62,14 @@ def test_play_signals_table_onto_virtual_bus(config: Config, tmp_path: Path) -> 
     _table(p, n=150)  # 3 s
     chan = f"player-{time.monotonic_ns()}"
     rx = can.Bus(interface="virtual", channel=chan)
-    got: list[can.Message] = []
-    done = threading.Event()
-
-    def listen() -> None:
-        while not done.is_set():
-            m = rx.recv(timeout=0.05)
-            if m is not None:
-                got.append(m)
-
-    th = threading.Thread(target=listen)
-    th.start()
     args = argparse.Namespace(config=None, signals=str(p), interface="virtual", channel=chan, rate_scale=10.0)
     try:
         rc = play_signals_table(args)
+        # python-can's virtual bus queued every frame for rx as it was sent: read them all now.
+        got: list[can.Message] = []
+        while (m := rx.recv(0)) is not None:
+            got.append(m)
     finally:
-        time.sleep(0.2)
-        done.set()
-        th.join()
         rx.shutdown()
     assert rc == 0
     dec = InputDecoder(config)

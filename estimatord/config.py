@@ -8,7 +8,7 @@ output frames, the persisted state and logging.
 Validation collects *every* problem before failing: :class:`ConfigError` carries one line per problem, each
 naming the file, the dotted key and what is wrong (an unknown message or signal lists the closest names the
 DBC has). The ``estimator``, ``supervisor`` and ``output`` sections are built generically from the dataclasses
-of :mod:`estimatord.core.settings` by field name, so a field added there is a configuration key at once.
+of :mod:`estimatord.vocab.settings` by field name, so a field added there is a configuration key at once.
 
 Paths (``dbc`` entries, ``state.path``):
 
@@ -41,9 +41,9 @@ import cantools
 import numpy as np
 import yaml
 
-from estimatord.core.settings import EstimatorSettings, OutputSettings, SupervisorSettings
-from estimatord.core.types import ESTIMATORS, INPUT_INDEX, INPUT_NAMES, N_INPUTS
-from estimatord.core.vehicle import VehicleParams
+from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
+from estimatord.vocab.types import ESTIMATORS, INPUT_INDEX, INPUT_NAMES, N_INPUTS
+from estimatord.vocab.vehicle import VehicleParams
 
 DEFAULT_TIMEOUT_FACTOR: Final = 3.0
 """Timeout = factor × cycle time, unless a message overrides it (opendbc uses about 3-5 ×)."""

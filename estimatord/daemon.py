@@ -43,14 +43,6 @@ import can
 import numpy as np
 
 from estimatord.config import Config, ConfigError, load_config
-from estimatord.core.types import (
-    IN_V,
-    INPUT_NAMES,
-    N_INPUTS,
-    DaemonState,
-    EstimateStatus,
-    Reason,
-)
 from estimatord.io.bus import open_bus
 from estimatord.io.notify import SystemdNotifier
 from estimatord.io.reconnect import LinkState, ManagedBus
@@ -58,6 +50,14 @@ from estimatord.io.state import AlreadyRunning, InstanceLock, LearnedState, load
 from estimatord.logging_setup import LogOnce, configure_logging, get_logger
 from estimatord.pipeline import RESTORE_CONFIRM_S, STANDSTILL_MPS, TickEvent, TickPipeline  # noqa: F401
 from estimatord.ticker import RingStats, Ticker
+from estimatord.vocab.types import (
+    IN_V,
+    INPUT_NAMES,
+    N_INPUTS,
+    DaemonState,
+    EstimateStatus,
+    Reason,
+)
 
 EXIT_OK: Final = 0
 EXIT_FATAL: Final = 1

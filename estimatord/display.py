@@ -34,8 +34,8 @@ from typing import Any, Final, TextIO
 
 import can
 
-from estimatord.core.types import DaemonState, EstimateStatus, Reason
 from estimatord.io.codec import OutputDecoder
+from estimatord.vocab.types import DaemonState, EstimateStatus, Reason
 
 #: Decoder counter kinds that mean a received frame was refused (shown as a warning).
 REJECT_KINDS: Final = (

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any, Final
 import can
 import numpy as np
 
-from estimatord.core.types import IN_DOOR_OPEN, IN_IGNITION, IN_V, N_INPUTS, EstimateStatus
+from estimatord.vocab.types import IN_DOOR_OPEN, IN_IGNITION, IN_V, N_INPUTS, EstimateStatus
 
 if TYPE_CHECKING:
     from estimatord.config import Config

@@ -38,7 +38,7 @@ from typing import Any, Final, TextIO
 
 import numpy as np
 
-from estimatord.core.types import OUTPUT_COLUMNS, EstimateStatus, Reason
+from estimatord.vocab.types import OUTPUT_COLUMNS, EstimateStatus, Reason
 
 EXIT_OK: Final = 0
 EXIT_LOG_ERROR: Final = 1

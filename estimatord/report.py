@@ -2,7 +2,7 @@
 
 Per drive two figures of four panels each (as the paper's Fig. 11 shows mass and gradient along the route):
 the mass estimate with its ±2σ band and its status, the gradient estimate with its band, the supervisor's
-activity (one row per reason bit of :class:`~estimatord.core.types.Reason`, dark where it pauses adaptation),
+activity (one row per reason bit of :class:`~estimatord.vocab.types.Reason`, dark where it pauses adaptation),
 and the condition number of the regressor M (log scale). The first figure is over time, the second over
 distance driven (integrated from the speed input the estimator saw). ``report.md`` lists every drive with its
 figures and a table of its summary (see ``summary.json`` for everything).
@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from estimatord.core.types import EstimateStatus, Reason
+from estimatord.vocab.types import EstimateStatus, Reason
 
 MAX_POINTS = 4000  # per plotted series: enough for a screen, small files for hours of driving
 

@@ -18,8 +18,8 @@ import can
 import numpy as np
 
 from estimatord.config import load_config
-from estimatord.core.types import INPUT_INDEX, N_INPUTS
 from estimatord.io.codec import InputDecoder, InputPacker, OutputPacker
+from estimatord.vocab.types import INPUT_INDEX, N_INPUTS
 
 
 def traffic(config_path: str | None, seconds: float, foreign: float) -> list[can.Message]:

@@ -32,8 +32,8 @@ from core_plant import REF_VEHICLE, availability, simulate  # noqa: E402
 from reference_impl import make_reference  # noqa: E402
 
 from estimatord.core.estimator import Estimator  # noqa: E402
-from estimatord.core.settings import EstimatorSettings, OutputSettings, SupervisorSettings  # noqa: E402
-from estimatord.core.types import ESTIMATORS  # noqa: E402
+from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings  # noqa: E402
+from estimatord.vocab.types import ESTIMATORS  # noqa: E402
 
 AVAIL = availability("v_mps", "drive_force_n", "ax_mps2", "brake_pressure_bar")
 
@@ -41,7 +41,7 @@ FIRST_CALL = r"""
 import time, numpy as np
 t0 = time.perf_counter()
 from estimatord.core.estimator import Estimator
-from estimatord.core.settings import EstimatorSettings, OutputSettings, SupervisorSettings
+from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
 from estimatord.config import load_config
 cfg = load_config(None)
 e = Estimator(cfg.vehicle, EstimatorSettings(), SupervisorSettings(), OutputSettings(), cfg.available)

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from estimatord.core.settings import EstimatorSettings, OutputSettings, SupervisorSettings
-from estimatord.core.types import IN_AX, IN_BRAKE_PRESSURE, IN_DRIVE_FORCE, IN_V, INPUT_INDEX, N_INPUTS, G
-from estimatord.core.vehicle import VehicleParams
+from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
+from estimatord.vocab.types import IN_AX, IN_BRAKE_PRESSURE, IN_DRIVE_FORCE, IN_V, INPUT_INDEX, N_INPUTS, G
+from estimatord.vocab.vehicle import VehicleParams
 
 REF_VEHICLE = VehicleParams(
     mass_kg=2000.0,

@@ -15,9 +15,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from estimatord.core.settings import EstimatorSettings, OutputSettings, SupervisorSettings
-from estimatord.core.types import ESTIMATORS, INPUT_INDEX, INPUT_NAMES, EstimateStatus, G, Reason
-from estimatord.core.vehicle import VehicleParams
+from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
+from estimatord.vocab.types import ESTIMATORS, INPUT_INDEX, INPUT_NAMES, EstimateStatus, G, Reason
+from estimatord.vocab.vehicle import VehicleParams
 
 V_MAX = 120.0
 AX_MAX = 30.0

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from estimatord.cli import main
-from estimatord.core.types import ESTIMATORS
 from estimatord.sim.bench import ROW_KEYS, RunStats, _row, check_bars, run_stats
+from estimatord.vocab.types import ESTIMATORS
 
 
 def _truth(n: int, dt: float, mass: float, v: float = 10.0) -> dict[str, np.ndarray]:

@@ -14,9 +14,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from estimatord.config import Config, load_config
-from estimatord.core.types import INPUT_INDEX, INPUT_NAMES, N_INPUTS, DaemonState, EstimateStatus, Reason
 from estimatord.io.codec import MAX_BAD_COUNTER, InputDecoder, InputPacker, OutputDecoder, OutputPacker
 from estimatord.io.e2e import Checksum, crc8_h2f, crc16_ccitt_false, profile2_crc, profile5_crc
+from estimatord.vocab.types import INPUT_INDEX, INPUT_NAMES, N_INPUTS, DaemonState, EstimateStatus, Reason
 
 I = INPUT_INDEX  # noqa: E741
 

@@ -12,9 +12,9 @@ import yaml
 
 from estimatord.cli import main
 from estimatord.config import ConfigError, data_path, default_config_path, load_config
-from estimatord.core.settings import EstimatorSettings, OutputSettings, SupervisorSettings
-from estimatord.core.types import INPUT_INDEX, INPUT_NAMES
-from estimatord.core.vehicle import VehicleParams
+from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
+from estimatord.vocab.types import INPUT_INDEX, INPUT_NAMES
+from estimatord.vocab.vehicle import VehicleParams
 
 REPO = Path(__file__).resolve().parents[1]
 REFERENCE = REPO / "config" / "reference.yaml"

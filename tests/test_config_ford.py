@@ -18,8 +18,8 @@ import pytest
 
 from estimatord.cli import main
 from estimatord.config import Config, load_config
-from estimatord.core.types import INPUT_INDEX, N_INPUTS
 from estimatord.io.codec import InputDecoder, InputPacker
+from estimatord.vocab.types import INPUT_INDEX, N_INPUTS
 
 REPO = Path(__file__).resolve().parents[1]
 FORD_YAML = REPO / "tests" / "data" / "ford_cgea.yaml"

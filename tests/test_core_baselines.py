@@ -12,8 +12,8 @@ import pytest
 from core_plant import REF_VEHICLE, PlantRun, a_braking, availability, simulate
 
 from estimatord.core.estimator import Estimator
-from estimatord.core.settings import EstimatorSettings, OutputSettings, SupervisorSettings
-from estimatord.core.types import IN_BRAKE_PRESSURE
+from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
+from estimatord.vocab.types import IN_BRAKE_PRESSURE
 
 AVAIL = availability("v_mps", "drive_force_n", "ax_mps2", "brake_pressure_bar")
 #: Stated tolerances after 120 s of clean, richly excited driving (mass relative, gradient in %).

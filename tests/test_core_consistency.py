@@ -13,8 +13,8 @@ from core_plant import REF_VEHICLE, a_braking, availability, simulate
 from reference_impl import make_reference
 
 from estimatord.core.estimator import Estimator
-from estimatord.core.settings import EstimatorSettings, OutputSettings, SupervisorSettings
-from estimatord.core.types import ESTIMATORS, IN_AX, IN_BRAKE_PRESSURE, IN_V
+from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
+from estimatord.vocab.types import ESTIMATORS, IN_AX, IN_BRAKE_PRESSURE, IN_V
 
 AVAIL = availability("v_mps", "drive_force_n", "ax_mps2", "brake_pressure_bar")
 

@@ -27,8 +27,8 @@ from estimatord.core.model import (
     theta_from_s,
     theta_to_mass_gradient,
 )
-from estimatord.core.settings import EstimatorSettings, OutputSettings, SupervisorSettings
-from estimatord.core.types import (
+from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
+from estimatord.vocab.types import (
     IN_BRAKE_PRESSURE,
     IN_BRAKE_TORQUE,
     IN_DRIVE_FORCE,

@@ -11,8 +11,8 @@ from core_plant import REF_VEHICLE, PlantRun, availability, simulate
 
 from estimatord.core import layout as L
 from estimatord.core.estimator import Estimator
-from estimatord.core.settings import EstimatorSettings, OutputSettings, SupervisorSettings
-from estimatord.core.types import ESTIMATORS, IN_DRIVE_FORCE, IN_V, N_INPUTS, EstimateStatus, Reason
+from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
+from estimatord.vocab.types import ESTIMATORS, IN_DRIVE_FORCE, IN_V, N_INPUTS, EstimateStatus, Reason
 
 AVAIL = availability("v_mps", "drive_force_n", "ax_mps2")
 

@@ -15,8 +15,8 @@ from core_plant import REF_VEHICLE, PlantRun, availability, simulate
 from estimatord.core import layout as L
 from estimatord.core.estimator import Estimator
 from estimatord.core.pea import update_law
-from estimatord.core.settings import EstimatorSettings, OutputSettings, SupervisorSettings
-from estimatord.core.types import IN_AX, IN_DRIVE_FORCE, IN_V, EstimateStatus, Reason
+from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
+from estimatord.vocab.types import IN_AX, IN_DRIVE_FORCE, IN_V, EstimateStatus, Reason
 
 AVAIL = availability("v_mps", "drive_force_n", "ax_mps2")
 AVAIL_NO_AX = availability("v_mps", "drive_force_n")
@@ -224,7 +224,7 @@ def test_coasting_in_neutral_holds() -> None:
 def test_converges_from_engine_torque_and_gear() -> None:
     """The same drive reported the production way: engine torque through the engaged gear (no half-shaft
     force), gear chosen from speed; the drive force is reconstructed by the model (eq. 1's F_drive)."""
-    from estimatord.core.types import IN_ENGINE_TORQUE, IN_GEAR
+    from estimatord.vocab.types import IN_ENGINE_TORQUE, IN_GEAR
 
     r = plant(2000.0, 5.0)
     veh = REF_VEHICLE
@@ -250,7 +250,7 @@ def test_driveline_inertia_as_equivalent_mass() -> None:
     vehicle's mass; unconfigured, the inertia biases the mass (it is part of F_drive, section II-A)."""
     import dataclasses
 
-    from estimatord.core.types import IN_GEAR
+    from estimatord.vocab.types import IN_GEAR
 
     r = simulate(1800.0, 4.0, duration_s=60.0, driveline_eq_mass=120.0)
     sig = r.signals.copy()

@@ -10,8 +10,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from estimatord.core.estimator import Estimator
-from estimatord.core.settings import EstimatorSettings, OutputSettings, SupervisorSettings
-from estimatord.core.types import ESTIMATORS, INPUT_NAMES, N_INPUTS, EstimateStatus
+from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
+from estimatord.vocab.types import ESTIMATORS, INPUT_NAMES, N_INPUTS, EstimateStatus
 
 #: Physical ranges of every input channel (what a road car's ECUs can report).
 RANGES: dict[str, tuple[float, float]] = {

@@ -14,7 +14,7 @@ from core_plant import simulate
 
 from estimatord.commands.replay import read_signals
 from estimatord.core.resample import resample, tick_times
-from estimatord.core.types import IN_AX, IN_DRIVE_FORCE, IN_GEAR, IN_V, N_INPUTS, OUTPUT_COLUMNS
+from estimatord.vocab.types import IN_AX, IN_DRIVE_FORCE, IN_GEAR, IN_V, N_INPUTS, OUTPUT_COLUMNS
 
 
 def test_tick_grid() -> None:

@@ -14,9 +14,9 @@ from core_plant import REF_VEHICLE, PlantRun, a_braking, availability, simulate
 from estimatord.core import layout as L
 from estimatord.core.estimator import Estimator
 from estimatord.core.model import pack_params
-from estimatord.core.settings import EstimatorSettings, OutputSettings, SupervisorSettings
 from estimatord.core.supervisor import supervise
-from estimatord.core.types import (
+from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
+from estimatord.vocab.types import (
     IN_ABS_ACTIVE,
     IN_AY,
     IN_BRAKE_PRESSURE,

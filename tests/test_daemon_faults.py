@@ -11,7 +11,7 @@ import pytest
 from test_daemon_state import frames, named, run_daemon
 
 from estimatord.config import Config, load_config
-from estimatord.core.types import EstimateStatus, Reason
+from estimatord.vocab.types import EstimateStatus, Reason
 
 
 @pytest.fixture(scope="module")

@@ -23,13 +23,13 @@ from daemon_support import daemon
 
 from estimatord.clock import run_virtual
 from estimatord.config import Config, load_config
-from estimatord.core.types import IN_DOOR_OPEN, IN_GEAR, IN_IGNITION, IN_V, N_INPUTS, EstimateStatus
 from estimatord.daemon import EXIT_ALREADY_RUNNING, EXIT_OK, Daemon, DaemonOptions
 from estimatord.io.codec import OutputDecoder
 from estimatord.io.notify import SystemdNotifier
 from estimatord.io.player import play_signals
 from estimatord.io.state import LearnedState, encode_state, load_state, save_state
 from estimatord.logging_setup import configure_logging, get_logger
+from estimatord.vocab.types import IN_DOOR_OPEN, IN_GEAR, IN_IGNITION, IN_V, N_INPUTS, EstimateStatus
 
 
 @pytest.fixture(scope="module")

@@ -30,8 +30,8 @@ from daemon_support import DaemonProc, NotifySink
 
 from estimatord.config import load_config
 from estimatord.core.estimator import Estimator
-from estimatord.core.types import DaemonState, EstimateStatus
 from estimatord.io.e2e import Checksum  # noqa: F401  (import check: the E2E module is the codec's)
+from estimatord.vocab.types import DaemonState, EstimateStatus
 
 pytestmark = pytest.mark.vcan
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from estimatord.config import data_path, not_available_raws, signal_range
-from estimatord.core.types import DaemonState, EstimateStatus, Reason
+from estimatord.vocab.types import DaemonState, EstimateStatus, Reason
 
 REPO = Path(__file__).resolve().parents[1]
 DBC_FILES = sorted((REPO / "dbc").glob("*.dbc"))

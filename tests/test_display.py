@@ -10,9 +10,9 @@ import can
 import pytest
 
 from estimatord.config import Config, load_config
-from estimatord.core.types import DaemonState, EstimateStatus, Reason
 from estimatord.display import display_state, reason_names, render_text, run_display, slope_indicator
 from estimatord.io.codec import OutputDecoder, OutputPacker
+from estimatord.vocab.types import DaemonState, EstimateStatus, Reason
 
 
 @pytest.fixture(scope="module")

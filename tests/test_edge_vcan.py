@@ -29,9 +29,9 @@ import pytest
 from cantools.autosar.end_to_end import compute_profile2_crc
 
 from estimatord.config import Config, load_config
-from estimatord.core.types import INPUT_INDEX, N_INPUTS, EstimateStatus
 from estimatord.io.bus import open_bus
 from estimatord.io.codec import InputDecoder, InputPacker, OutputPacker
+from estimatord.vocab.types import INPUT_INDEX, N_INPUTS, EstimateStatus
 
 pytestmark = pytest.mark.vcan
 

@@ -7,7 +7,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from estimatord.core.types import (
+from estimatord.sim.errors import DBC_RESOLUTION, ErrorModel
+from estimatord.sim.params import PlantParams, equivalent_mass_per_gear
+from estimatord.sim.scenarios import run_scenario
+from estimatord.vocab.types import (
     IN_AX,
     IN_AY,
     IN_BRAKE_PRESSURE,
@@ -29,9 +32,6 @@ from estimatord.core.types import (
     INPUT_NAMES,
     G,
 )
-from estimatord.sim.errors import DBC_RESOLUTION, ErrorModel
-from estimatord.sim.params import PlantParams, equivalent_mass_per_gear
-from estimatord.sim.scenarios import run_scenario
 
 CLEAN = ErrorModel.clean()
 REAL = ErrorModel.realistic()

@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from estimatord.cli import main
-from estimatord.core.types import INPUT_NAMES
 from estimatord.sim.scenarios import TRUTH_FIRST, SimResult, reference_config, run_scenario
 from estimatord.sim.writers import write_drive
+from estimatord.vocab.types import INPUT_NAMES
 
 CONFIG = reference_config()
 needs_config = pytest.mark.skipif(CONFIG is None, reason="reference configuration not loadable")

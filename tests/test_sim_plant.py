@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from estimatord.core.types import G
 from estimatord.sim.params import PlantParams, equivalent_mass_per_gear, fallback_vehicle
 from estimatord.sim.plant import PlantEvents, simulate_plant
 from estimatord.sim.road import RoadBuilder
 from estimatord.sim.scenarios import run_scenario
 from estimatord.sim.trace import RoutePlan, SpeedTrace, trace_from_route
+from estimatord.vocab.types import G
 
 VEH = fallback_vehicle()
 PLANT = PlantParams()

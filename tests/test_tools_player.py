@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from estimatord.config import Config, load_config
-from estimatord.core.types import INPUT_INDEX
 from estimatord.io.codec import InputDecoder
 from estimatord.sim.player import play_signals_table, signals_to_frames
+from estimatord.vocab.types import INPUT_INDEX
 
 
 @pytest.fixture(scope="module")

@@ -14,8 +14,8 @@ import can
 import numpy as np
 
 from estimatord.config import Config
-from estimatord.core.types import INPUT_INDEX, N_INPUTS, G
 from estimatord.io.codec import InputPacker
+from estimatord.vocab.types import INPUT_INDEX, N_INPUTS, G
 
 T0 = 1_700_000_000.0  # log time base (like candump's wall-clock stamps)
 

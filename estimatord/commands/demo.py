@@ -161,7 +161,7 @@ def _fmt(x: float, spec: str) -> str:
 
 
 def _status(x: float) -> str:
-    from estimatord.core.types import EstimateStatus
+    from estimatord.vocab.types import EstimateStatus
 
     if not math.isfinite(x):
         return "n/a"
@@ -296,7 +296,7 @@ async def run_demo(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
 
 
 def _summary(out: TextIO, drive: Drive, daemon: Any, errors: Sequence[tuple[float, ...]], prog: Any) -> None:
-    from estimatord.core.types import EstimateStatus
+    from estimatord.vocab.types import EstimateStatus
 
     arr = np.array(errors, dtype=float) if errors else np.zeros((0, 5))
     valid_m = arr[:, 3] == EstimateStatus.VALID if len(arr) else np.zeros(0, bool)

@@ -25,8 +25,8 @@ import numpy as np
 
 from estimatord.core.estimator import Estimator
 from estimatord.core.resample import resample
-from estimatord.core.types import ESTIMATORS, INPUT_INDEX, N_INPUTS
 from estimatord.replay_logs import write_estimates_csv
+from estimatord.vocab.types import ESTIMATORS, INPUT_INDEX, N_INPUTS
 
 MAX_REPORTED_LINES = 5
 

@@ -14,12 +14,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
+from estimatord.vocab.types import N_INPUTS, EstimateStatus
+from estimatord.vocab.vehicle import VehicleParams
+
 from . import layout as L
 from .kernel import init_state, restore, run, step
 from .model import pack_params
-from .settings import EstimatorSettings, OutputSettings, SupervisorSettings
-from .types import N_INPUTS, EstimateStatus
-from .vehicle import VehicleParams
 
 N_OUT = L.N_OUT
 

@@ -20,6 +20,8 @@ import math
 import numpy as np
 from numba import njit
 
+from estimatord.vocab.types import IN_AX, IN_V, G
+
 from . import layout as L
 from .baselines import kf_step, rls_multi_std_p2, rls_multi_step, rls_std_p2, rls_step
 from .model import brake_force, gear_equivalent_mass, grade_pct_from_p1, net_force, powertrain_force, solve3
@@ -37,7 +39,6 @@ from .output import (
 )
 from .pea import condition_number, foh, regressor_add, scalar_update, update_law
 from .supervisor import supervise
-from .types import IN_AX, IN_V, G
 
 BIT_INPUT_INVALID = 1 << L.C_INPUT_INVALID
 #: Criteria under which the data themselves are wrong (not merely uninformative).

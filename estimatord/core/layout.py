@@ -14,10 +14,19 @@ import os
 from pathlib import Path
 from typing import Final
 
-from .types import N_INPUTS
+from estimatord.vocab.types import N_INPUTS
 
-#: The modules whose jitted code bakes in these constants.
-JIT_MODULES: Final = ("layout", "types", "model", "pea", "supervisor", "output", "baselines", "kernel")
+#: The modules whose jitted code bakes in these constants (core's, and the vocabulary's input indices).
+JIT_MODULES: Final = (
+    "layout",
+    "model",
+    "pea",
+    "supervisor",
+    "output",
+    "baselines",
+    "kernel",
+    "../vocab/types",
+)
 
 
 def _content_addressed_jit_cache() -> None:

@@ -31,9 +31,8 @@ import math
 import numpy as np
 from numba import njit
 
-from . import layout as L
-from .settings import EstimatorSettings, OutputSettings, SupervisorSettings
-from .types import (
+from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
+from estimatord.vocab.types import (
     ESTIMATORS,
     IN_AX,
     IN_BRAKE_PRESSURE,
@@ -44,7 +43,9 @@ from .types import (
     N_INPUTS,
     G,
 )
-from .vehicle import VehicleParams
+from estimatord.vocab.vehicle import VehicleParams
+
+from . import layout as L
 
 # ---------------------------------------------------------------- conversions (Python and jitted)
 

@@ -23,8 +23,9 @@ import math
 import numpy as np
 from numba import njit
 
+from estimatord.vocab.types import EstimateStatus
+
 from . import layout as L
-from .types import EstimateStatus
 
 ST_INIT = int(EstimateStatus.INIT)
 ST_CONVERGING = int(EstimateStatus.CONVERGING)

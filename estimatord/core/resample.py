@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .types import INPUT_NAMES, N_INPUTS
+from estimatord.vocab.types import INPUT_NAMES, N_INPUTS
 
 #: Channels that are states, not samples of a continuous signal: held, not interpolated.
 HOLD_CHANNELS: frozenset[str] = frozenset(

@@ -23,8 +23,7 @@ import math
 import numpy as np
 from numba import njit
 
-from . import layout as L
-from .types import (
+from estimatord.vocab.types import (
     IN_ABS_ACTIVE,
     IN_AY,
     IN_BRAKE_PRESSURE,
@@ -36,6 +35,8 @@ from .types import (
     IN_SHIFT_ACTIVE,
     IN_TURBINE_SPEED,
 )
+
+from . import layout as L
 
 _RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
 

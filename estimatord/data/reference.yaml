@@ -7,7 +7,7 @@
 #
 # Paths: `builtin:NAME` is a file shipped with estimatord; `${VAR}` / `${VAR:-default}` expand from the
 # environment; other relative paths are relative to this file's directory.
-# Units: the vehicle section and every input are SI (see estimatord/core/types.py); `scale` and `offset`
+# Units: the vehicle section and every input are SI (see estimatord/vocab/types.py); `scale` and `offset`
 # convert the DBC's physical value: SI = DBC_value * scale + offset.
 
 name: reference SUV (automatic, 9-speed)

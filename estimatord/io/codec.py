@@ -40,8 +40,8 @@ from estimatord.config import (
     not_available_raws,
     signal_range,
 )
-from estimatord.core.types import N_INPUTS, DaemonState, EstimateStatus
 from estimatord.io.e2e import Checksum
+from estimatord.vocab.types import N_INPUTS, DaemonState, EstimateStatus
 
 MAX_BAD_COUNTER: Final = 5
 """Leaky counter-error limit (opendbc's MAX_BAD_COUNTER): at this many net errors frames are refused."""

@@ -20,7 +20,7 @@ Scenario ``all-tarmac`` pools the realistic drives on tarmac (every scenario but
 whose surfaces add rolling resistance the estimator is not told of, section V-B); ``NAME/clean`` rows are the
 clean runs (Fig. 10).
 
-Seeds: the tuning seeds are the only ones any default in :mod:`estimatord.core.settings` was tuned on; the
+Seeds: the tuning seeds are the only ones any default in :mod:`estimatord.vocab.settings` was tuned on; the
 evaluation seeds are never used for tuning. Both sets are named in the report.
 """
 
@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from estimatord.core.types import ESTIMATORS
+from estimatord.vocab.types import ESTIMATORS
 
 ROW_KEYS: tuple[str, ...] = (
     "estimator", "scenario", "seed_set", "torque_scale_error_pct", "mass_err_median_pct", "mass_err_p95_pct",

@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from estimatord.core.types import ESTIMATORS, Reason
 from estimatord.sim.bench import HILL_SCENARIOS, ROW_KEYS, BenchOutcome, estimator_vehicle, true_base_mass
+from estimatord.vocab.types import ESTIMATORS, Reason
 
 COLORS = {"pea": "C0", "pea-series": "C1", "rls": "C2", "rls-multi": "C4", "kf": "C3"}
 
@@ -210,7 +210,7 @@ def write_report(outcome: BenchOutcome, outdir: str | Path, plots: bool = True) 
                  + (f"; every drive cut at {plan.duration_s:g} s" if plan.duration_s else "") + ".")
     tuning = ", ".join(map(str, plan.tuning_seeds)) or "none in this run"
     lines.append(f"- **Tuning seeds: {tuning}** -- the only seeds any default of "
-                 "`estimatord/core/settings.py` was tuned on.")
+                 "`estimatord/vocab/settings.py` was tuned on.")
     evaluation = ", ".join(map(str, plan.evaluation_seeds))
     lines.append(f"- **Evaluation seeds: {evaluation}** -- never used for tuning.")
     bs = ", ".join(f"{b:g} %" for b in plan.torque_scale_errors)

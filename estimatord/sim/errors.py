@@ -36,7 +36,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numba import njit
 
-from estimatord.core.types import (
+from estimatord.sim.params import PlantParams, equivalent_mass_per_gear
+from estimatord.sim.road import Road
+from estimatord.vocab.types import (
     IN_ABS_ACTIVE,
     IN_AX,
     IN_AY,
@@ -62,9 +64,7 @@ from estimatord.core.types import (
     N_INPUTS,
     G,
 )
-from estimatord.core.vehicle import VehicleParams
-from estimatord.sim.params import PlantParams, equivalent_mass_per_gear
-from estimatord.sim.road import Road
+from estimatord.vocab.vehicle import VehicleParams
 
 if TYPE_CHECKING:
     from estimatord.config import Config

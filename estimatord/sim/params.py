@@ -1,6 +1,6 @@
 """True parameters of the simulated plant (the vehicle as it *is*, beyond what the estimator is told).
 
-The estimator knows a :class:`~estimatord.core.vehicle.VehicleParams` (the ``vehicle:`` configuration
+The estimator knows a :class:`~estimatord.vocab.vehicle.VehicleParams` (the ``vehicle:`` configuration
 section). The plant is built from the same values -- the reference vehicle's drag, rolling resistance on
 smooth tarmac, wheel radius, gear ratios, final drive, efficiency and nominal brake gain are *true* here --
 and adds what a powertrain model needs and the estimator never sees: the engine's full-load and drag torque
@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from estimatord.core.vehicle import VehicleParams
+from estimatord.vocab.vehicle import VehicleParams
 
 
 def fallback_vehicle() -> VehicleParams:

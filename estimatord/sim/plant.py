@@ -47,11 +47,11 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from estimatord.core.types import G
-from estimatord.core.vehicle import VehicleParams
 from estimatord.sim.params import PlantParams
 from estimatord.sim.road import Road
 from estimatord.sim.trace import SpeedTrace
+from estimatord.vocab.types import G
+from estimatord.vocab.vehicle import VehicleParams
 
 # Plant scalars, packed into one float array for the kernel.
 (P_IDLE_RPM, P_IDLE_GAIN, P_IDLE_MAX, P_MAX_RPM, P_TAU_E, P_JE, P_JT, P_JW, P_TC_OVR, P_LU_GEAR, P_LU_V,

@@ -185,6 +185,6 @@ def play_signals_table(args: argparse.Namespace) -> int:
 
 
 def _index(name: str) -> int:
-    from estimatord.core.types import INPUT_INDEX
+    from estimatord.vocab.types import INPUT_INDEX
 
     return INPUT_INDEX[name]

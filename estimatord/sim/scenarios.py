@@ -23,8 +23,6 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from estimatord.core.types import INPUT_NAMES, N_INPUTS
-from estimatord.core.vehicle import VehicleParams
 from estimatord.sim.errors import (
     ErrorModel,
     crank_equivalent_torque,
@@ -43,6 +41,8 @@ from estimatord.sim.trace import (
     trace_from_route,
 )
 from estimatord.sim.traffic import FrameSchedule, frame_schedules, layout_from_config, sample_and_hold
+from estimatord.vocab.types import INPUT_NAMES, N_INPUTS
+from estimatord.vocab.vehicle import VehicleParams
 
 if TYPE_CHECKING:
     from estimatord.config import Config
@@ -511,7 +511,7 @@ def run_scenario(name: str, seed: int = 0, ballast_kg: float = 0.0,
         available[list(s.channels)] = True
     if em.report_drive_force:
         # Not in the reference DBC: passed through in the signals table only.
-        from estimatord.core.types import IN_DRIVE_FORCE
+        from estimatord.vocab.types import IN_DRIVE_FORCE
 
         available[IN_DRIVE_FORCE] = True
         signals[:, IN_DRIVE_FORCE] = ecu[:, IN_DRIVE_FORCE]

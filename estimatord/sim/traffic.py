@@ -18,8 +18,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from estimatord.core.types import INPUT_INDEX, INPUT_NAMES, N_INPUTS
 from estimatord.sim.errors import ErrorModel
+from estimatord.vocab.types import INPUT_INDEX, INPUT_NAMES, N_INPUTS
 
 if TYPE_CHECKING:
     import can

@@ -1,7 +1,7 @@
 """Writers for a simulated drive: ``truth.csv``, ``signals.csv``, ``scenario.json``, CAN traffic logs.
 
 ``signals.csv`` has ``t_s`` first and then the input channels the drive produces, named as in
-:data:`estimatord.core.types.INPUT_NAMES` (what ``estimatord replay --signals`` reads); a value that no frame
+:data:`estimatord.vocab.types.INPUT_NAMES` (what ``estimatord replay --signals`` reads); a value that no frame
 has delivered yet is written ``nan``. ``truth.csv`` starts with ``t_s, mass_kg, gradient_pct, v_mps,
 distance_m, accel_mps2`` and the true forces of eq. 1, then the plant's internals.
 """
@@ -16,9 +16,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from estimatord.core.types import INPUT_NAMES
 from estimatord.sim.params import equivalent_mass_per_gear
 from estimatord.sim.scenarios import SimResult
+from estimatord.vocab.types import INPUT_NAMES
 
 if TYPE_CHECKING:
     from estimatord.config import Config

@@ -25,6 +25,8 @@ from typing import TYPE_CHECKING, Any, Final
 import can
 import numpy as np
 
+from estimatord.estimate_out import EstimateBuilder
+from estimatord.vocab.estimate import Estimate
 from estimatord.vocab.types import IN_DOOR_OPEN, IN_IGNITION, IN_V, N_INPUTS, EstimateStatus
 
 if TYPE_CHECKING:
@@ -59,17 +61,32 @@ class TickEvent:
 
 
 @dataclass
+class TickResult:
+    """One tick: the inputs the estimator saw, the published row and :class:`Estimate`, what changed."""
+
+    inputs: np.ndarray  # [N_INPUTS] (NaN: stale/invalid); the decoder's reused buffer
+    row: np.ndarray  # [8] ESTIMATE_COLUMNS, statuses as published (a copy)
+    estimate: Estimate
+    events: list[TickEvent]
+
+
+@dataclass
 class ReplayResult:
-    """Estimates of a replay: one row per tick."""
+    """Estimates of a replay: one row per tick, statuses as the daemon publishes them."""
 
     t_s: np.ndarray  # tick times, in the log's time base
-    rows: np.ndarray  # [T, 8] OUTPUT_COLUMNS[1:]
+    rows: np.ndarray  # [T, 8] ESTIMATE_COLUMNS, published (EstimateBuilder)
     inputs: np.ndarray  # [T, N_INPUTS] the snapshots the estimator saw (NaN: stale/invalid)
     restored: np.ndarray  # [T] bool: the mass frame's "restored" flag
+    inputs_timed_out: np.ndarray  # [T] bool: a mapped input was stale or invalid (HealthInputTimeout)
     frames: int = 0
     time_backwards: int = 0  # frames whose timestamp went backwards (taken at the last time instead)
     events: list[tuple[float, TickEvent]] = field(default_factory=list)
     error: Exception | None = None  # what stopped the frames early (the estimates before it are kept)
+
+    def estimate(self, k: int) -> Estimate:
+        """Tick ``k`` as the typed estimate the daemon would have published."""
+        return Estimate.from_row(self.rows[k], bool(self.restored[k]), bool(self.inputs_timed_out[k]))
 
 
 class TickPipeline:
@@ -91,6 +108,7 @@ class TickPipeline:
         )
         self.dt = float(self.estimator.dt)
         self._available = np.asarray(config.available, dtype=bool)
+        self.builder = EstimateBuilder()
         self.restored = False
         self.adapted_this_drive_s = 0.0
         self.adapted_total_s = 0.0
@@ -105,9 +123,8 @@ class TickPipeline:
         self.adapted_total_s = adapted_total_s
 
     # ------------------------------------------------------------------------------------ live, per tick --
-    def tick(self, now: float) -> tuple[np.ndarray, np.ndarray, list[TickEvent]]:
-        """One tick at monotonic time ``now``: (inputs, row, events). ``row`` is the estimator's reused
-        buffer (copy it to keep it)."""
+    def tick(self, now: float) -> TickResult:
+        """One tick at time ``now`` (the loop's clock): the published estimate and what changed."""
         inputs, _ages = self.decoder.snapshot(now)
         row = self.estimator.step(inputs)
         events: list[TickEvent] = []
@@ -118,7 +135,14 @@ class TickPipeline:
             ev = self._mass_suspect(trigger, row)
             if ev is not None:
                 events.append(ev)
-        return inputs, row, events
+        published = self.builder.decide(row)[0]
+        timed_out = bool(np.any(self._available & ~np.isfinite(inputs)))
+        est = Estimate.from_row(published, self.restored, timed_out)
+        return TickResult(inputs, published, est, events)
+
+    def inputs_timed_out(self, inputs: np.ndarray) -> np.ndarray:
+        """[T] bool: a mapped input is stale or invalid in each snapshot row."""
+        return np.any(self._available & ~np.isfinite(np.atleast_2d(inputs)), axis=1)
 
     def _track_adaptation(self, row: np.ndarray) -> bool:
         """Count unpaused adaptation time; True when it confirms a restored mass (the flag clears)."""
@@ -300,11 +324,13 @@ class ReplayCollector:
         def cat(parts: list[np.ndarray], shape: tuple[int, ...], dtype: Any = float) -> np.ndarray:
             return np.concatenate(parts) if parts else np.empty(shape, dtype=dtype)
 
+        inputs = cat(self._inputs, (0, N_INPUTS))
         return ReplayResult(
             t_s=cat(self._t, (0,)),
-            rows=cat(self._rows, (0, N_ROW)),
-            inputs=cat(self._inputs, (0, N_INPUTS)),
+            rows=self.pipe.builder.decide(cat(self._rows, (0, N_ROW))),
+            inputs=inputs,
             restored=cat(self._restored, (0,), bool),
+            inputs_timed_out=self.pipe.inputs_timed_out(inputs),
             frames=self.frames,
             time_backwards=self.time_backwards,
             events=self.events,

@@ -102,6 +102,13 @@ class Ticker:
         self._n = 0
 
     @property
+    def started_at(self) -> float:
+        """Deadline 0 on the loop's clock (tick k is due at ``started_at + k * period``)."""
+        if self._start is None:
+            raise RuntimeError("ticker not started")
+        return self._start
+
+    @property
     def overruns(self) -> int:
         """Deadlines missed by a whole period: served late (caught up) or skipped."""
         return self.late + self.skipped

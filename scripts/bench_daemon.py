@@ -237,7 +237,7 @@ async def _virtual_run(
         drain.stop()
         listen.shutdown()
         player.shutdown()
-        f = d._summary_fields()
+        f = d.monitor.summary_fields()
         cpu = d.cpu.values()
         lat = d.ticker.lateness.values()
         res: dict[str, Any] = {

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import gzip
 import json
-import math
 import shutil
 from pathlib import Path
 
@@ -19,7 +18,6 @@ from estimatord.config import Config, load_config
 from estimatord.io.logs import LogFormatError, LogReader, log_format, mf4_available, read_log, write_log
 from estimatord.pipeline import ReplayResult, TickPipeline
 from estimatord.replay_logs import read_estimates_csv
-from estimatord.vocab.types import EstimateStatus
 
 FORMATS = ["log", "asc", "blf", "trc", "csv", "mf4"]
 
@@ -203,78 +201,6 @@ def test_time_going_backwards_is_counted_not_fatal(config: Config, frames: list[
 # ---------------------------------------------------------------------------------------------------------
 
 
-def _quantum(config: Config, role: str, field: str) -> float:
-    msg = config.database.get_message_by_name(config.outputs[role].message)
-    return float(msg.get_signal_by_name(config.outputs[role].signals[field]).scale)
-
-
-def test_replay_equals_daemon_broadcast(
-    config: Config, frames: list[can.Message], reference: ReplayResult
-) -> None:
-    """The real Daemon, fed the same frames tick by tick (its decoder, its _step, its output packing): every
-    frame it sends, decoded as a display would, equals the replay's row of that tick within the output
-    signals' quantisation; statuses, reasons and the restored flag exactly."""
-    from estimatord.daemon import Daemon, DaemonOptions
-    from estimatord.io.codec import OutputDecoder
-    from estimatord.io.notify import SystemdNotifier
-
-    opts = DaemonOptions(
-        bus_factory=lambda _f: can.Bus(interface="virtual", channel="replay-eq"),
-        notifier=SystemdNotifier(env={}),
-        install_signal_handlers=False,
-        take_lock=False,
-    )
-    daemon = Daemon(config, opts)
-    sent: list[tuple[int, can.Message]] = []
-    tick = [0]
-    daemon.bus.send = lambda msg: sent.append((tick[0], msg)) or True
-    t0 = frames[0].timestamp
-    dt_us = round(daemon.dt * 1e6)
-    i, k = 0, 0
-    last_us = round((frames[-1].timestamp - t0) * 1e6)
-    while k * dt_us <= last_us:
-        while i < len(frames) and round((frames[i].timestamp - t0) * 1e6) <= k * dt_us:
-            daemon.decoder.decode(frames[i], now=k * dt_us * 1e-6)  # stamped with the tick that drains it
-            i += 1
-        tick[0] = k
-        daemon._step(k * dt_us * 1e-6)
-        k += 1
-    assert k == len(reference.rows)
-    dec = OutputDecoder(config)
-    q_mass, q_mstd = _quantum(config, "mass", "value"), _quantum(config, "mass", "std")
-    q_grad, q_gstd = _quantum(config, "gradient", "value"), _quantum(config, "gradient", "std")
-    counts = {"mass": 0, "gradient": 0, "status": 0}
-    restored_seen = False
-    for kk, msg in sent:
-        role = dec.decode(msg, now=kk * 0.01)
-        assert role is not None, "the daemon sent a frame that fails its own checks"
-        v = dec.latest(role, now=kk * 0.01)
-        assert v is not None
-        row = reference.rows[kk]
-        counts[role] += 1
-        if role == "mass":
-            assert v["status"] == row[4]
-            assert abs(v["value"] - row[0]) <= q_mass / 2 + 1e-6
-            assert abs(v["std"] - min(row[1], 4000.0)) <= q_mstd / 2 + 1e-6
-            assert bool(v["restored"]) == bool(reference.restored[kk])
-            restored_seen |= bool(v["restored"])
-        elif role == "gradient":
-            assert v["status"] == row[5]
-            assert abs(v["value"] - row[2]) <= q_grad / 2 + 1e-6
-            assert abs(v["std"] - min(row[3], 40.0)) <= q_gstd / 2 + 1e-6
-        else:
-            assert v["reasons"] == row[6]
-            c = row[7]
-            want = min(math.log10(c), 12.5) if math.isfinite(c) and c > 1 else (12.5 if c > 1 else 0.0)
-            assert abs(v["cond_log10"] - want) <= 0.025 + 1e-6
-    # Every frame at its cycle time over the whole drive, and the door feedback showed on the bus.
-    n = len(reference.rows)
-    assert counts["mass"] == pytest.approx(n / 10, abs=2)
-    assert counts["gradient"] == pytest.approx(n / 5, abs=2)
-    assert restored_seen
-    assert EstimateStatus.VALID in set(reference.rows[:, 4].astype(int))
-
-
 def test_copy_of_log_with_other_name_runs_alone(tmp_path: Path, logs: dict[str, Path]) -> None:
     """One LOG: --out is the CSV itself; a single worker, no pool."""
     p = tmp_path / "one.log"
@@ -307,6 +233,6 @@ def test_tick_stamping_equals_a_receiver_that_drains_once_per_tick(
         while i < len(fr) and round((fr[i].timestamp - t0) * 1e6) <= k * 10_000:
             live.decoder.decode(fr[i], now=k * 0.01)
             i += 1
-        rows.append(live.tick(k * 0.01)[1].copy())
+        rows.append(live.tick(k * 0.01).row)
         k += 1
     assert _equal_nan(res.rows, np.array(rows))

@@ -315,7 +315,7 @@ def _summary(out: TextIO, drive: Drive, daemon: Any, errors: Sequence[tuple[floa
             lines.append(
                 f"  gradient: RMS error {rms:.2f} % grade while valid ({100 * valid_g.mean():.0f} % of it)"
             )
-    f = daemon._summary_fields()
+    f = daemon.monitor.summary_fields()
     lines.append(
         f"  daemon: {f['ticks']} ticks, {f['overruns']} overruns, CPU/tick p50 {f['cpu_us_p50']} µs, "
         f"tick lateness p99 {f['lateness_ms_p99']} ms; frames in {f['rx_frames']}, out {f['tx_frames']}; "

@@ -7,8 +7,14 @@ configuration (the check-config messages are printed), 3 another estimatord hold
 from __future__ import annotations
 
 import argparse
+import asyncio
+import os
+import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from estimatord.daemon_options import DaemonOptions
 
 
 def add_parser(sub: Any) -> None:
@@ -41,7 +47,7 @@ def add_parser(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from estimatord.daemon import DaemonOptions, main_run
+    from estimatord.daemon_options import DaemonOptions
 
     opts = DaemonOptions(state_file=args.state_file, time_scale=args.time_scale, duration_s=args.duration)
     return main_run(
@@ -52,3 +58,46 @@ def run(args: argparse.Namespace) -> int:
         channel=args.channel,
         interface=args.interface,
     )
+
+
+def main_run(
+    config_path: str | Path | None,
+    options: DaemonOptions | None = None,
+    log_format: str | None = None,
+    log_level: str | None = None,
+    channel: str | None = None,
+    interface: str | None = None,
+) -> int:
+    """``estimatord run``: validate the configuration, then run until a signal. Returns the exit status."""
+    # Late imports: the CLI imports every command's parser; only `run` needs these.
+    from estimatord.config import ConfigError, load_config
+    from estimatord.daemon import Daemon
+    from estimatord.daemon_options import EXIT_CONFIG, EXIT_FATAL, DaemonOptions
+    from estimatord.logging_setup import configure_logging, get_logger
+
+    try:
+        config = load_config(config_path)
+    except ConfigError as exc:
+        # The same messages as check-config, on stderr (journald records them).
+        for line in exc.errors:
+            print(f"error: {line}", file=sys.stderr)
+        n = len(exc.errors)
+        print(f"estimatord run: configuration invalid, {n} problem{'s' if n != 1 else ''}", file=sys.stderr)
+        return EXIT_CONFIG
+    fmt = log_format or os.environ.get("ESTIMATORD_LOG_FORMAT") or config.logging.format
+    level = log_level or config.logging.level
+    configure_logging(fmt, level)
+    log = get_logger("estimatord.daemon")
+    for w in config.warnings:
+        log.warning("config_warning", warning=w)
+    opts = options or DaemonOptions()
+    if channel is not None:
+        opts.channel = channel
+    if interface is not None:
+        opts.interface = interface
+    try:
+        daemon = Daemon(config, opts, log)
+    except Exception as exc:
+        log.exception("fatal", error=repr(exc), stage="construct")
+        return EXIT_FATAL
+    return asyncio.run(daemon.run())

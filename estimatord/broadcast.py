@@ -1,0 +1,127 @@
+"""The output frames: each on its own cycle grid, packed from the tick's :class:`Estimate` and the daemon's
+health, sent from the control loop.
+
+The frames are sent from the loop rather than by the kernel's broadcast manager on purpose: their alive
+counters then prove that the estimator itself is alive (a hung daemon's BCM task would keep broadcasting
+a stale "valid" mass with a perfect counter until the watchdog kills it). Nothing here decides a status:
+the estimate arrives with its statuses published (:mod:`estimatord.estimate_out`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import can
+
+from estimatord.config import Config
+from estimatord.vocab.estimate import Estimate
+from estimatord.vocab.types import DaemonState
+
+
+@dataclass
+class StatusHealth:
+    """What the status frame says about the daemon, besides the estimate."""
+
+    daemon_state: DaemonState
+    frame_faults_total: int  # input frames dropped so far (HealthFrameErrors: grew since the last frame)
+    overruns_total: int  # loop overruns so far (HealthOverrun; OverrunCount saturates)
+    state_restore_failed: bool
+
+
+class Broadcaster:
+    """Output schedule and packing. ``send`` puts a frame on the bus (never blocks, returns False if not)."""
+
+    def __init__(
+        self,
+        config: Config,
+        packer: Any,
+        send: Callable[[can.Message], bool],
+        on_fault: Callable[..., object],
+        time_scale: float = 1.0,
+    ) -> None:
+        self.packer = packer
+        self._send = send
+        self._on_fault = on_fault
+        #: [role, period (s of the loop's clock), next due (0 = at the first tick)] per enabled frame.
+        self.schedule: list[list[Any]] = [
+            [role, frame.cycle_time_s / time_scale, 0.0]
+            for role, frame in config.outputs.items()
+            if frame.enabled
+        ]
+        self._faults_at_status = 0
+        self._overruns_at_status = 0
+
+    def send_due(
+        self, now: float, est: Estimate, health: StatusHealth, force_roles: tuple[str, ...] = ()
+    ) -> None:
+        """Send every frame whose slot has come (and those in ``force_roles`` now)."""
+        for entry in self.schedule:
+            role, period, due = entry
+            if role in force_roles:
+                self._emit(role, est, health, now)
+                continue
+            if now + 1e-9 < due:
+                continue
+            self._emit(role, est, health, now)
+            # Next slot on this frame's own grid; after a long gap (stall), restart the grid from now.
+            entry[2] = now + period if due == 0.0 or now - due > period else due + period
+
+    def probe(self, est: Estimate, health: StatusHealth, now: float) -> None:
+        """Pack every frame once without sending (warm-up: cantools builds its codecs lazily)."""
+        for role, _, _ in self.schedule:
+            self.pack(role, est, health, now, probe=True)
+
+    def _emit(self, role: str, est: Estimate, health: StatusHealth, now: float) -> None:
+        msg = self.pack(role, est, health, now)
+        if msg is not None:
+            self._send(msg)
+
+    def pack(
+        self, role: str, est: Estimate, health: StatusHealth, now: float, probe: bool = False
+    ) -> can.Message | None:
+        try:
+            if role == "mass":
+                return self.packer.pack(
+                    "mass",
+                    {
+                        "value": est.mass_kg,
+                        "std": est.mass_std_kg,
+                        "status": int(est.mass_status),
+                        "restored": int(est.restored),
+                    },
+                )
+            if role == "gradient":
+                return self.packer.pack(
+                    "gradient",
+                    {
+                        "value": est.gradient_pct,
+                        "std": est.gradient_std_pct,
+                        "status": int(est.gradient_status),
+                    },
+                )
+            if role == "status":
+                return self._pack_status(est, health, probe)
+        except Exception as exc:  # never let a packing bug stop the loop; never send a half-built frame
+            self._on_fault(f"pack_{role}", error=repr(exc))
+        return None
+
+    def _pack_status(self, est: Estimate, health: StatusHealth, probe: bool) -> can.Message | None:
+        msg = self.packer.pack(
+            "status",
+            {
+                "reasons": est.reasons,
+                "cond": est.cond_m,
+                "daemon_state": int(health.daemon_state),
+                "input_timeout": int(est.inputs_timed_out),
+                "frame_errors": int(health.frame_faults_total > self._faults_at_status),
+                "overrun": int(health.overruns_total > self._overruns_at_status),
+                "state_restore_failed": int(health.state_restore_failed),
+                "overrun_count": min(health.overruns_total, 254),
+            },
+        )
+        if not probe:
+            self._faults_at_status = health.frame_faults_total
+            self._overruns_at_status = health.overruns_total
+        return msg

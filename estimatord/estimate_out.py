@@ -1,0 +1,67 @@
+"""The one place where the published statuses are decided from the core's output.
+
+The core reports its own statuses per tick (:mod:`estimatord.core.output`). On top of them, one rule
+belongs to the published estimate and not to the numerics: stale or invalid inputs make the core report
+INVALID for both estimates, but a mass that was VALID (or HELD) before does not depend on the current
+inputs, so it is published as HELD, its last trusted value kept, while the gradient, which does depend on
+them, stays INVALID. A status that is not finite or not an :class:`EstimateStatus` is published as FAULT.
+
+:class:`EstimateBuilder` applies that to one row (the daemon's tick) or to a whole drive's rows at once (the
+log replay) with the same code and the same carried state, so replay and broadcast cannot disagree.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from estimatord.vocab.estimate import E_MASS, E_MASS_STATUS, E_REASONS, N_ESTIMATE, Estimate
+from estimatord.vocab.types import EstimateStatus, Reason
+
+_KNOWN = np.array(sorted(int(s) for s in EstimateStatus), dtype=float)
+#: Core mass statuses that say what the last usable mass was (INVALID and FAULT say nothing about it).
+_USABLE = np.array(
+    [EstimateStatus.VALID, EstimateStatus.HELD, EstimateStatus.CONVERGING, EstimateStatus.INIT], dtype=float
+)
+_TRUSTED = np.array([EstimateStatus.VALID, EstimateStatus.HELD], dtype=float)
+
+
+def status_or_fault(status: np.ndarray) -> np.ndarray:
+    """Statuses as published: anything non-finite or unknown is FAULT."""
+    ok = np.isfinite(status) & np.isin(status, _KNOWN)
+    return np.where(ok, status, float(EstimateStatus.FAULT))
+
+
+class EstimateBuilder:
+    """Turns the core's rows into published ones; keeps the last usable core mass status across calls."""
+
+    def __init__(self) -> None:
+        self.last_usable_mass_status = float(EstimateStatus.INIT)
+
+    def decide(self, rows: np.ndarray) -> np.ndarray:
+        """Published copy of ``rows`` ([T, 8] in :data:`ESTIMATE_COLUMNS` order, consecutive ticks)."""
+        rows = np.asarray(rows, dtype=float).reshape(-1, N_ESTIMATE)
+        out = rows.copy()
+        core_mass = out[:, E_MASS_STATUS].copy()
+        reasons = out[:, E_REASONS]
+        out[:, E_REASONS] = np.where(np.isfinite(reasons), reasons, 0.0)
+        out[:, E_MASS_STATUS] = status_or_fault(core_mass)
+        out[:, E_MASS_STATUS + 1] = status_or_fault(out[:, E_MASS_STATUS + 1])
+        # The last usable core mass status at or before each tick (carried in from the previous call).
+        usable = np.isin(core_mass, _USABLE)
+        idx = np.where(usable, np.arange(len(out)), -1)
+        last_idx = np.maximum.accumulate(idx) if len(out) else idx
+        last = np.where(last_idx >= 0, core_mass[np.maximum(last_idx, 0)], self.last_usable_mass_status)
+        held = (
+            (core_mass == EstimateStatus.INVALID)
+            & ((out[:, E_REASONS].astype(np.int64) & int(Reason.INPUT_INVALID)) != 0)
+            & np.isin(last, _TRUSTED)
+            & np.isfinite(out[:, E_MASS])
+        )
+        out[held, E_MASS_STATUS] = float(EstimateStatus.HELD)
+        if len(out):
+            self.last_usable_mass_status = float(last[-1])
+        return out
+
+    def estimate(self, row: np.ndarray, restored: bool, inputs_timed_out: bool) -> Estimate:
+        """One tick: the published :class:`Estimate` of the core's ``row``."""
+        return Estimate.from_row(self.decide(row)[0], restored, inputs_timed_out)

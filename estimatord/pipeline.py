@@ -26,7 +26,7 @@ import can
 import numpy as np
 
 from estimatord.estimate_out import EstimateBuilder
-from estimatord.vocab.estimate import Estimate
+from estimatord.vocab.estimate import E_MASS, E_MASS_STATUS, E_MASS_STD, E_REASONS, N_ESTIMATE, Estimate
 from estimatord.vocab.types import IN_DOOR_OPEN, IN_IGNITION, IN_V, N_INPUTS, EstimateStatus
 
 if TYPE_CHECKING:
@@ -43,9 +43,6 @@ STANDSTILL_MPS: Final = 0.5
 #: daemon would send.
 LIVE_FRAME_STAMP: Final = "tick"
 
-# Columns of an estimator row (OUTPUT_COLUMNS[1:]).
-R_MASS, R_MASS_STD, R_GRAD, R_GRAD_STD, R_MASS_STATUS, R_GRAD_STATUS, R_REASONS, R_COND = range(8)
-N_ROW: Final = 8
 
 _ADAPTING: Final = (float(EstimateStatus.CONVERGING), float(EstimateStatus.VALID))
 
@@ -129,7 +126,7 @@ class TickPipeline:
         row = self.estimator.step(inputs)
         events: list[TickEvent] = []
         if self._track_adaptation(row):
-            events.append(TickEvent("restored_confirmed", mass_kg=float(row[R_MASS])))
+            events.append(TickEvent("restored_confirmed", mass_kg=float(row[E_MASS])))
         trigger = self._door_ignition_trigger(inputs)
         if trigger is not None:
             ev = self._mass_suspect(trigger, row)
@@ -146,7 +143,7 @@ class TickPipeline:
 
     def _track_adaptation(self, row: np.ndarray) -> bool:
         """Count unpaused adaptation time; True when it confirms a restored mass (the flag clears)."""
-        if row[R_REASONS] == 0 and row[R_MASS_STATUS] in _ADAPTING:
+        if row[E_REASONS] == 0 and row[E_MASS_STATUS] in _ADAPTING:
             self.adapted_this_drive_s += self.dt
             self.adapted_total_s += self.dt
             if self.restored and self.adapted_this_drive_s >= RESTORE_CONFIRM_S:
@@ -174,7 +171,7 @@ class TickPipeline:
 
     def _mass_suspect(self, trigger: str, row: np.ndarray) -> TickEvent | None:
         """Make the current mass a prior again (spread widened by the core), flag it restored."""
-        mass, std = float(row[R_MASS]), float(row[R_MASS_STD])
+        mass, std = float(row[E_MASS]), float(row[E_MASS_STD])
         if not (math.isfinite(mass) and math.isfinite(std)):
             return None
         v = self.config.vehicle
@@ -327,7 +324,7 @@ class ReplayCollector:
         inputs = cat(self._inputs, (0, N_INPUTS))
         return ReplayResult(
             t_s=cat(self._t, (0,)),
-            rows=self.pipe.builder.decide(cat(self._rows, (0, N_ROW))),
+            rows=self.pipe.builder.decide(cat(self._rows, (0, N_ESTIMATE))),
             inputs=inputs,
             restored=cat(self._restored, (0,), bool),
             inputs_timed_out=self.pipe.inputs_timed_out(inputs),

@@ -30,7 +30,7 @@ import multiprocessing as mp
 import os
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,17 +38,23 @@ from typing import Any, Final, TextIO
 
 import numpy as np
 
-from estimatord.vocab.types import OUTPUT_COLUMNS, EstimateStatus, Reason
+from estimatord.estimates_csv import CSV_FORMATS, read_estimates_csv, write_estimates_csv  # noqa: F401
+from estimatord.progress import ProgressBar
+from estimatord.vocab.estimate import (
+    E_COND,
+    E_GRAD,
+    E_GRAD_STATUS,
+    E_MASS,
+    E_MASS_STATUS,
+    E_MASS_STD,
+    E_REASONS,
+)
+from estimatord.vocab.types import EstimateStatus, Reason
 
 EXIT_OK: Final = 0
 EXIT_LOG_ERROR: Final = 1
 EXIT_USAGE: Final = 2
 
-#: CSV number formats of OUTPUT_COLUMNS, for both replay modes (``--signals`` and LOG...),
-#: written here with numpy (hours of driving are millions of rows).
-CSV_FORMATS: Final[tuple[str, ...]] = ("%.4f", "%.3f", "%.3f", "%.4f", "%.4f", "%d", "%d", "%d", "%.6g")
-
-_R_MASS, _R_MASS_STD, _R_GRAD, _R_GRAD_STD, _R_MS, _R_GS, _R_REASONS, _R_COND = range(8)
 
 
 def add_log_arguments(p: argparse.ArgumentParser) -> None:
@@ -93,31 +99,6 @@ class FileResult:
     plots: dict[str, str] = field(default_factory=dict)
 
 
-def write_estimates_csv(path: str | Path, t_s: np.ndarray, rows: np.ndarray) -> None:
-    """The estimates table: OUTPUT_COLUMNS, NaN written as ``nan``."""
-    table = np.column_stack([np.asarray(t_s, dtype=float), np.asarray(rows, dtype=float)])
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + ".part")
-    with open(tmp, "w", encoding="ascii", newline="\n") as f:
-        f.write(",".join(OUTPUT_COLUMNS) + "\n")
-        if len(table):
-            np.savetxt(f, table, fmt=list(CSV_FORMATS), delimiter=",")
-    os.replace(tmp, p)
-
-
-def read_estimates_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
-    """(t_s, rows[T, 8]) from a table :func:`write_estimates_csv` wrote."""
-    with open(path, encoding="ascii") as f:
-        header = f.readline().strip().split(",")
-        if tuple(header) != OUTPUT_COLUMNS:
-            raise ValueError(f"{path}: not an estimates table (header {header})")
-        data = np.loadtxt(f, delimiter=",", ndmin=2)
-    if data.size == 0:
-        return np.empty(0), np.empty((0, 8))
-    return data[:, 0], data[:, 1:]
-
-
 def summarise(
     t_s: np.ndarray, rows: np.ndarray, distance_m: np.ndarray, dt: float, counters: dict[str, int]
 ) -> dict[str, Any]:
@@ -127,8 +108,8 @@ def summarise(
     out["distance_km"] = round(float(distance_m[-1]) / 1000.0, 3) if n else 0.0
     if n == 0:
         return out
-    reasons = rows[:, _R_REASONS].astype(np.int64)
-    ms = rows[:, _R_MS].astype(np.int64)
+    reasons = rows[:, E_REASONS].astype(np.int64)
+    ms = rows[:, E_MASS_STATUS].astype(np.int64)
     out["mass_paused_share"] = round(float(np.mean(reasons != 0)), 4)
     out["reason_share"] = {
         r.name.lower(): round(float(np.mean((reasons & int(r)) != 0)), 4)
@@ -146,13 +127,13 @@ def summarise(
         return round(float(x), nd) if math.isfinite(x) else None
 
     out["final"] = {
-        "mass_kg": fin(last[_R_MASS], 1),
-        "mass_std_kg": fin(last[_R_MASS_STD], 1),
-        "mass_status": _status_name(last[_R_MS]),
-        "gradient_pct": fin(last[_R_GRAD], 2),
-        "gradient_status": _status_name(last[_R_GS]),
+        "mass_kg": fin(last[E_MASS], 1),
+        "mass_std_kg": fin(last[E_MASS_STD], 1),
+        "mass_status": _status_name(last[E_MASS_STATUS]),
+        "gradient_pct": fin(last[E_GRAD], 2),
+        "gradient_status": _status_name(last[E_GRAD_STATUS]),
     }
-    cond = rows[:, _R_COND]
+    cond = rows[:, E_COND]
     fc = cond[np.isfinite(cond)]
     out["cond_m_median"] = fin(float(np.median(fc)), 3) if len(fc) else None
     out["decoder"] = {k: v for k, v in counters.items() if v}
@@ -272,47 +253,6 @@ def _timed(frames: Any, last_t: list[float]) -> Any:
 # ---------------------------------------------------------------------------------------------------------
 # Many files, progress, summary
 # ---------------------------------------------------------------------------------------------------------
-
-
-class ProgressBar:
-    """A plain one-line progress bar on a terminal (no dependency); silent when disabled."""
-
-    def __init__(self, n_files: int, weights: Sequence[float], out: TextIO, enabled: bool) -> None:
-        self.out = out
-        self.enabled = enabled
-        self.n = n_files
-        total = float(sum(weights)) or 1.0
-        self.weights = [w / total for w in weights]
-        self.frac = [0.0] * n_files
-        self.driven = [0.0] * n_files
-        self.done = 0
-        self.t0 = time.monotonic()
-        self._last = 0.0
-
-    def update(self, i: int, frac: float, driven_s: float, force: bool = False) -> None:
-        self.frac[i] = max(self.frac[i], frac)
-        self.driven[i] = max(self.driven[i], driven_s)
-        now = time.monotonic()
-        if not self.enabled or (not force and now - self._last < 0.2):
-            return
-        self._last = now
-        f = sum(w * x for w, x in zip(self.weights, self.frac, strict=True))
-        width = 30
-        fill = round(f * width)
-        hours = sum(self.driven) / 3600.0
-        el = now - self.t0
-        rate = hours / el if el > 0 else 0.0
-        self.out.write(
-            f"\r[{'#' * fill}{'.' * (width - fill)}] {f * 100:5.1f}%  {self.done}/{self.n} files  "
-            f"{hours:7.3f} h driven  {rate:6.3f} h/s  {el:6.1f} s"
-        )
-        self.out.flush()
-
-    def finish(self) -> None:
-        if self.enabled:
-            self.update(0, self.frac[0] if self.n else 0.0, self.driven[0] if self.n else 0.0, force=True)
-            self.out.write("\n")
-            self.out.flush()
 
 
 def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | None = None) -> int:

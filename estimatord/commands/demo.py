@@ -171,43 +171,46 @@ def _status(x: float) -> str:
         return str(int(x))
 
 
-async def run_demo(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
-    import can
-
-    from estimatord.config import load_config
-    from estimatord.daemon import Daemon, DaemonOptions
-    from estimatord.io.codec import OutputDecoder
-    from estimatord.io.notify import SystemdNotifier
-    from estimatord.io.player import PlayerProgress, play_frames
-    from estimatord.logging_setup import configure_logging, get_logger
-
-    configure_logging(
-        "console" if sys.stderr.isatty() else "json", "info" if args.verbose else "warning", stream=sys.stderr
-    )
-    config = load_config(args.config)
+def _choose_bus(args: argparse.Namespace) -> tuple[str, str, float] | str:
+    """(interface, channel, time scale), or what is wrong with the arguments."""
     virtual_clock = args.clock == "virtual"
     if virtual_clock and args.bus == "vcan":
-        print("estimatord demo: --clock virtual runs on the in-process bus, not vcan", file=sys.stderr)
-        return 2
+        return "--clock virtual runs on the in-process bus, not vcan"
     if args.bus == "vcan" or (args.bus == "auto" and not virtual_clock and vcan0_usable()):
         interface, channel = "socketcan", "vcan0"
     else:
         interface, channel = "virtual", f"estimatord-demo-{os.getpid()}"
     speed = 1.0 if virtual_clock else float(args.speed)
     if not speed > 0:
-        print("estimatord demo: --speed must be positive", file=sys.stderr)
+        return "--speed must be positive"
+    return interface, channel, speed
+
+
+async def run_demo(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
+    from estimatord.config import load_config
+    from estimatord.daemon import Daemon, DaemonOptions
+    from estimatord.io.notify import SystemdNotifier
+    from estimatord.logging_setup import configure_logging, get_logger
+
+    configure_logging(
+        "console" if sys.stderr.isatty() else "json", "info" if args.verbose else "warning", stream=sys.stderr
+    )
+    config = load_config(args.config)
+    chosen = _choose_bus(args)
+    if isinstance(chosen, str):
+        print(f"estimatord demo: {chosen}", file=sys.stderr)
         return 2
+    interface, channel, speed = chosen
     t_sim0 = time.monotonic()
     drive = load_drive(args.scenario, args.seed, config, args.duration)
     t_sim = time.monotonic() - t_sim0
     duration = float(drive.t_s[-1] - drive.t_s[0])
     out.write(
         f"estimatord demo: scenario {drive.name!r} (seed {args.seed}), {duration:.0f} s of driving at "
-        f"{'a virtual clock' if virtual_clock else f'{speed:g}x'} on {interface} {channel}; "
+        f"{'a virtual clock' if args.clock == 'virtual' else f'{speed:g}x'} on {interface} {channel}; "
         f"simulated in {t_sim:.1f} s; daemon warming up...\n"
     )
     out.flush()
-
     with tempfile.TemporaryDirectory(prefix="estimatord-demo-") as tmp:
         opts = DaemonOptions(
             state_file=Path(tmp) / "state.json",
@@ -219,80 +222,98 @@ async def run_demo(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
             take_lock=False,
         )
         daemon = Daemon(config, opts, get_logger("estimatord.daemon"))
-        display_bus = can.Bus(interface=interface, channel=channel, receive_own_messages=False)
-        player_bus = can.Bus(interface=interface, channel=channel, receive_own_messages=False)
-        decoder = OutputDecoder(config)
-        loop = asyncio.get_running_loop()
-
-        def read_outputs() -> None:
-            # Polled on the loop's clock (no reader thread): the same with a real or a virtual clock. The
-            # player's bus also receives the daemon's frames; read and drop them (an unread virtual bus
-            # queues everything for the whole drive).
-            while (msg := display_bus.recv(0)) is not None:
-                decoder.decode(msg, now=loop.time())
-            while player_bus.recv(0) is not None:
-                pass
-
-        progress = PlayerProgress()
-        view = LiveView(out)
-        errors: list[tuple[float, float, float, float, float]] = []  # t, mass err, grad err, mass st, grad st
-
-        def send(msg: can.Message) -> bool:
-            try:
-                player_bus.send(msg, timeout=0)
-            except (can.CanError, OSError):
-                return False
-            return True
-
-        async def drive_and_show() -> None:
-            await daemon.ready_event.wait()
-            play = asyncio.create_task(
-                play_frames(drive.frames(config), send, speed=speed, progress=progress)
-            )
-            try:
-                while not play.done():
-                    for _ in range(10):
-                        await asyncio.sleep(0.01)
-                        read_outputs()
-                    k = min(int(progress.sim_t / drive.dt), len(drive.t_s) - 1)
-                    m = decoder.latest("mass", now=loop.time()) or {}
-                    g = decoder.latest("gradient", now=loop.time()) or {}
-                    tm, tg = float(drive.mass_kg[k]), float(drive.gradient_pct[k])
-                    em, sm = m.get("value", math.nan), m.get("std", math.nan)
-                    eg, sg = g.get("value", math.nan), g.get("std", math.nan)
-                    errors.append(
-                        (
-                            float(drive.t_s[k]),
-                            em - tm,
-                            eg - tg,
-                            m.get("status", math.nan),
-                            g.get("status", math.nan),
-                        )
-                    )
-                    restored = " restored" if m.get("restored", 0.0) == 1.0 else ""
-                    ms, gs = _status(m.get("status", math.nan)), _status(g.get("status", math.nan))
-                    line = (
-                        f"t {drive.t_s[k]:6.0f} s  v {drive.v_mps[k] * 3.6:5.1f} km/h │ "
-                        f"mass true {tm:6.0f} kg  est {_fmt(em, '6.0f')} ± {_fmt(sm, '4.0f')} "
-                        f"{ms}{restored} │ "
-                        f"gradient true {tg:+6.2f} %  est {_fmt(eg, '+6.2f')} ± {_fmt(sg, '4.2f')} {gs}"
-                    )
-                    view.show(line, float(drive.t_s[k]))
-                await play
-            finally:
-                play.cancel()
-                view.end()
-
-        shower = asyncio.create_task(drive_and_show())
+        show = LiveDrive(config, drive, interface, channel, speed, out)
+        shower = asyncio.create_task(show.drive_and_show(daemon))
         try:
             rc = await daemon.run()
         finally:
             shower.cancel()
             await asyncio.gather(shower, return_exceptions=True)
-            display_bus.shutdown()
-            player_bus.shutdown()
-    _summary(out, drive, daemon, errors, progress)
+            show.close()
+    _summary(out, drive, daemon, show.errors, show.progress)
     return rc
+
+
+class LiveDrive:
+    """The simulated car on the bus and the display beside it: plays the drive once the daemon is READY,
+    reads the broadcast back on the loop's clock, shows true against estimated values."""
+
+    def __init__(
+        self, config: Any, drive: Drive, interface: str, channel: str, speed: float, out: TextIO
+    ) -> None:
+        import can
+
+        from estimatord.io.codec import OutputDecoder
+        from estimatord.io.player import PlayerProgress
+
+        self.config, self.drive, self.speed = config, drive, speed
+        self.display_bus = can.Bus(interface=interface, channel=channel, receive_own_messages=False)
+        self.player_bus = can.Bus(interface=interface, channel=channel, receive_own_messages=False)
+        self.decoder = OutputDecoder(config)
+        self.progress = PlayerProgress()
+        self.view = LiveView(out)
+        self.errors: list[tuple[float, float, float, float, float]] = []  # t, errors, statuses
+
+    def close(self) -> None:
+        self.display_bus.shutdown()
+        self.player_bus.shutdown()
+
+    def _send(self, msg: Any) -> bool:
+        import can
+
+        try:
+            self.player_bus.send(msg, timeout=0)
+        except (can.CanError, OSError):
+            return False
+        return True
+
+    def _read_outputs(self, now: float) -> None:
+        # Polled on the loop's clock (no reader thread): the same with a real or a virtual clock. The
+        # player's bus also receives the daemon's frames; read and drop them (an unread virtual bus
+        # queues everything for the whole drive).
+        while (msg := self.display_bus.recv(0)) is not None:
+            self.decoder.decode(msg, now=now)
+        while self.player_bus.recv(0) is not None:
+            pass
+
+    async def drive_and_show(self, daemon: Any) -> None:
+        from estimatord.io.player import play_frames
+
+        loop = asyncio.get_running_loop()
+        await daemon.ready_event.wait()
+        frames = self.drive.frames(self.config)
+        play = asyncio.create_task(play_frames(frames, self._send, speed=self.speed, progress=self.progress))
+        try:
+            while not play.done():
+                for _ in range(10):
+                    await asyncio.sleep(0.01)
+                    self._read_outputs(loop.time())
+                self._show(loop.time())
+            await play
+        finally:
+            play.cancel()
+            self.view.end()
+
+    def _show(self, now: float) -> None:
+        drive = self.drive
+        k = min(int(self.progress.sim_t / drive.dt), len(drive.t_s) - 1)
+        m = self.decoder.latest("mass", now=now) or {}
+        g = self.decoder.latest("gradient", now=now) or {}
+        tm, tg = float(drive.mass_kg[k]), float(drive.gradient_pct[k])
+        em, sm = m.get("value", math.nan), m.get("std", math.nan)
+        eg, sg = g.get("value", math.nan), g.get("std", math.nan)
+        self.errors.append(
+            (float(drive.t_s[k]), em - tm, eg - tg, m.get("status", math.nan), g.get("status", math.nan))
+        )
+        restored = " restored" if m.get("restored", 0.0) == 1.0 else ""
+        ms, gs = _status(m.get("status", math.nan)), _status(g.get("status", math.nan))
+        line = (
+            f"t {drive.t_s[k]:6.0f} s  v {drive.v_mps[k] * 3.6:5.1f} km/h │ "
+            f"mass true {tm:6.0f} kg  est {_fmt(em, '6.0f')} ± {_fmt(sm, '4.0f')} "
+            f"{ms}{restored} │ "
+            f"gradient true {tg:+6.2f} %  est {_fmt(eg, '+6.2f')} ± {_fmt(sg, '4.2f')} {gs}"
+        )
+        self.view.show(line, float(drive.t_s[k]))
 
 
 def _summary(out: TextIO, drive: Drive, daemon: Any, errors: Sequence[tuple[float, ...]], prog: Any) -> None:

@@ -10,19 +10,10 @@ import math
 from dataclasses import dataclass
 from typing import Final
 
-from estimatord.vocab.types import EstimateStatus
+from estimatord.vocab.types import OUTPUT_COLUMNS, EstimateStatus
 
 #: Columns of an estimate row (the estimates table of ``replay``, after ``t_s``), in this order.
-ESTIMATE_COLUMNS: Final = (
-    "mass_kg",
-    "mass_std_kg",
-    "gradient_pct",
-    "gradient_std_pct",
-    "mass_status",
-    "gradient_status",
-    "reasons",
-    "cond_m",
-)
+ESTIMATE_COLUMNS: Final = OUTPUT_COLUMNS[1:]
 E_MASS, E_MASS_STD, E_GRAD, E_GRAD_STD, E_MASS_STATUS, E_GRAD_STATUS, E_REASONS, E_COND = range(8)
 N_ESTIMATE: Final = len(ESTIMATE_COLUMNS)
 

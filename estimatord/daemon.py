@@ -71,8 +71,7 @@ class Daemon:
         self.decoder = InputDecoder(config)
         self._estimator_cls = Estimator
         self.estimator = self._new_estimator()
-        # One tick (snapshot, step, door/ignition feedback, restored flag, published statuses): the same
-        # object replays logs.
+        # One tick (snapshot, step, door/ignition feedback, published estimate): the same object replays logs.
         self.pipeline = TickPipeline(config, estimator=self.estimator, decoder=self.decoder)
         self.dt = float(self.estimator.dt)
         scale = float(self.options.time_scale)
@@ -118,7 +117,6 @@ class Daemon:
         )
         self.monitor = DaemonMonitor(self)
 
-    # ------------------------------------------------------------------------------------------ set-up --
     def _new_estimator(self) -> Any:
         c = self.config
         return self._estimator_cls(c.vehicle, c.estimator, c.supervisor, c.output, c.available)

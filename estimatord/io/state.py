@@ -109,34 +109,52 @@ def _decode(
     mass_max_kg: float,
     max_std_kg: float | None,
 ) -> LoadResult:
+    doc = _document(data)
+    if isinstance(doc, str):
+        return LoadResult(None, doc)
+    return _payload(doc["payload"], fingerprint, mass_min_kg, mass_max_kg, max_std_kg)
+
+
+def _document(data: bytes) -> dict[str, Any] | str:
+    """The parsed, checksummed document, or what is wrong with it."""
     if len(data) == 0:
-        return LoadResult(None, "state file is empty (truncated)")
+        return "state file is empty (truncated)"
     if len(data) > MAX_STATE_BYTES:
-        return LoadResult(None, f"state file is {len(data)} bytes, larger than any state file")
+        return f"state file is {len(data)} bytes, larger than any state file"
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError:
-        return LoadResult(None, "state file is not UTF-8 text (corrupt)")
+        return "state file is not UTF-8 text (corrupt)"
     try:
         doc = json.loads(text, parse_constant=_reject_constant)
     except (json.JSONDecodeError, ValueError) as exc:
-        return LoadResult(None, f"state file is not valid JSON (truncated or corrupt: {exc})")
+        return f"state file is not valid JSON (truncated or corrupt: {exc})"
     if not isinstance(doc, dict):
-        return LoadResult(None, "state file is not a JSON object")
+        return "state file is not a JSON object"
     if doc.get("format") != FORMAT_NAME:
-        return LoadResult(None, f"state file format is {doc.get('format')!r}, expected {FORMAT_NAME!r}")
+        return f"state file format is {doc.get('format')!r}, expected {FORMAT_NAME!r}"
     version = doc.get("version")
     if version != FORMAT_VERSION or isinstance(version, bool):
-        return LoadResult(None, f"state file version {version!r} is not the supported {FORMAT_VERSION}")
+        return f"state file version {version!r} is not the supported {FORMAT_VERSION}"
     payload = doc.get("payload")
     if not isinstance(payload, dict):
-        return LoadResult(None, "state file has no payload object")
+        return "state file has no payload object"
     expected = {"mass_kg", "mass_std_kg", "fingerprint", "saved_at_unix", "adapted_s"}
     if set(payload) != expected:
-        return LoadResult(None, f"state payload keys {sorted(payload)} are not {sorted(expected)}")
+        return f"state payload keys {sorted(payload)} are not {sorted(expected)}"
     digest = doc.get("sha256")
     if not isinstance(digest, str) or digest != _digest(payload):
-        return LoadResult(None, "state file checksum does not match its payload (corrupt)")
+        return "state file checksum does not match its payload (corrupt)"
+    return doc
+
+
+def _payload(
+    payload: dict[str, Any],
+    fingerprint: str | None,
+    mass_min_kg: float,
+    mass_max_kg: float,
+    max_std_kg: float | None,
+) -> LoadResult:
     nums: dict[str, float] = {}
     for key in ("mass_kg", "mass_std_kg", "saved_at_unix", "adapted_s"):
         value = payload[key]

@@ -32,14 +32,8 @@ import can
 import cantools
 import numpy as np
 
-from estimatord.config import (
-    OUTPUT_FRAMES,
-    Config,
-    InputMapping,
-    MessageSpec,
-    not_available_raws,
-    signal_range,
-)
+from estimatord.config import Config, InputMapping, MessageSpec
+from estimatord.io.dbc import OUTPUT_FRAMES, not_available_raws, signal_range
 from estimatord.io.e2e import Checksum
 from estimatord.vocab.types import N_INPUTS, DaemonState, EstimateStatus
 

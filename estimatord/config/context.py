@@ -1,0 +1,140 @@
+"""The state of one load: the problems found so far, the DBC database, and the checks every section uses.
+
+Validation collects *every* problem before failing: each one names the file, the dotted key and what is
+wrong; an unknown message or signal lists the closest names the DBC has.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import cantools
+
+from estimatord.config.coerce import MISSING, coerce
+from estimatord.config.yaml_load import expand_env, resolve_path
+from estimatord.io import dbc
+from estimatord.io.dbc import Message, Signal, suggest
+
+
+class LoadContext:
+    """Collects errors and warnings instead of stopping at the first; holds the DBC messages loaded so far."""
+
+    def __init__(self, source: str, base_dir: Path) -> None:
+        self.source = source
+        self.base_dir = base_dir
+        self.errors: list[str] = []
+        self.warnings: list[str] = []
+        self.db = cantools.database.can.Database(strict=False)
+
+    def err(self, key: str, problem: str) -> None:
+        self.errors.append(f"{self.source}: {key}: {problem}")
+
+    def warn(self, key: str, problem: str) -> None:
+        self.warnings.append(f"{self.source}: {key}: {problem}")
+
+    def section(self, raw: Mapping[str, Any], key: str, required: bool = False) -> Mapping[str, Any]:
+        value = raw.get(key, MISSING)
+        if value is MISSING or value is None:
+            if required:
+                self.err(key, "missing required section")
+            return {}
+        if not isinstance(value, Mapping):
+            self.err(key, f"must be a mapping, got {type(value).__name__}")
+            return {}
+        return value
+
+    def check_keys(self, mapping: Mapping[str, Any], allowed: Sequence[str], key: str) -> None:
+        for k in mapping:
+            if not isinstance(k, str) or k not in allowed:
+                self.err(f"{key}.{k}" if key else str(k), f"unknown key{suggest(str(k), allowed)}")
+
+    def coerce(self, value: Any, tp: Any, key: str) -> Any:
+        """See :func:`estimatord.config.coerce.coerce`: MISSING (problem recorded) if it does not fit."""
+        return coerce(value, tp, key, self.err)
+
+    def build_dataclass(
+        self, cls: type, raw: Mapping[str, Any], key: str, kwargs: dict[str, Any] | None = None
+    ) -> Any:
+        """Build a frozen dataclass by field name; unknown, missing, mistyped keys -> errors.
+
+        ``kwargs`` (if given) receives every value that passed its type check, so that callers can go on
+        validating the good fields of a section that has bad ones.
+        """
+        hints = typing.get_type_hints(cls)
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        self.check_keys(raw, list(fields), key)
+        if kwargs is None:
+            kwargs = {}
+        ok = True
+        for name, f in fields.items():
+            if name in raw:
+                v = self.coerce(raw[name], hints[name], f"{key}.{name}")
+                if v is MISSING:
+                    ok = False
+                else:
+                    kwargs[name] = v
+            elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                self.err(f"{key}.{name}", "missing required key")
+                ok = False
+        if not ok:
+            return None
+        try:
+            return cls(**kwargs)
+        except (TypeError, ValueError) as exc:
+            self.err(key, str(exc))
+            return None
+
+    def expand_path(self, value: Any, key: str) -> Path | None:
+        if not isinstance(value, str) or not value:
+            self.err(key, f"must be a path string, got {value!r}")
+            return None
+        text, missing = expand_env(value)
+        if missing:
+            self.err(key, f"environment variable {', '.join(missing)} is not set (use ${{VAR:-default}})")
+            return None
+        return resolve_path(text, self.base_dir)
+
+    def find_message(self, name: Any, key: str) -> Message | None:
+        found = dbc.lookup_message(self.db, name)
+        if isinstance(found, str):
+            self.err(key, found)
+            return None
+        return found
+
+    def find_signal(self, msg: Message, name: Any, key: str) -> Signal | None:
+        found = dbc.lookup_signal(self.db, msg, name)
+        if isinstance(found, str):
+            self.err(key, found)
+            return None
+        return found
+
+    def load_dbcs(self, value: Any) -> list[Path]:
+        """Add every DBC file of the ``dbc`` list to the database; the paths of those that loaded."""
+        if value is None:
+            self.err("dbc", "missing required key (a list of DBC files)")
+            return []
+        if isinstance(value, str):
+            value = [value]
+        if not isinstance(value, list) or not value:
+            self.err("dbc", "must be a list of DBC file paths")
+            return []
+        paths: list[Path] = []
+        seen_ids: dict[int, str] = {}
+        for i, item in enumerate(value):
+            key = f"dbc[{i}]"
+            p = self.expand_path(item, key)
+            if p is None:
+                continue
+            single = dbc.read_dbc(p)
+            if isinstance(single, str):
+                self.err(key, single)
+                continue
+            for clash in dbc.frame_id_clashes(p, single, seen_ids):
+                self.err(key, clash)
+            self.db.add_dbc_file(str(p))
+            paths.append(p)
+        return paths

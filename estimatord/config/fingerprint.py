@@ -1,0 +1,26 @@
+"""The configuration fingerprint: the hash a saved mass is tied to.
+
+It must not change for the same input: the daemon's saved state names the fingerprint it was learned
+under, and a different one discards it. Vehicle parameters, the input mapping and the DBC files' bytes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from estimatord.config.schema import InputMapping
+from estimatord.vocab.vehicle import VehicleParams
+
+
+def fingerprint(vehicle: VehicleParams, inputs: Mapping[str, InputMapping], dbc_paths: Sequence[Path]) -> str:
+    h = hashlib.sha256()
+    h.update(json.dumps(dataclasses.asdict(vehicle), sort_keys=True, default=list).encode())
+    mapping = {k: dataclasses.asdict(v) for k, v in sorted(inputs.items())}
+    h.update(json.dumps(mapping, sort_keys=True, default=str).encode())
+    for p in dbc_paths:
+        h.update(hashlib.sha256(p.read_bytes()).digest())
+    return h.hexdigest()[:16]

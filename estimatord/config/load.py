@@ -1,0 +1,115 @@
+"""Loading a configuration: the file, every section built and checked, one :class:`Config` or one error."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Final
+
+from estimatord.config.context import LoadContext
+from estimatord.config.errors import ConfigError
+from estimatord.config.fingerprint import fingerprint
+from estimatord.config.inputs import build_inputs
+from estimatord.config.messages import build_messages
+from estimatord.config.outputs import build_outputs
+from estimatord.config.schema import LOG_FORMATS, LOG_LEVELS, BusConfig, Config, LoggingConfig, StateConfig
+from estimatord.config.vehicle import build_vehicle
+from estimatord.config.yaml_load import default_config_path, read_yaml
+from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
+from estimatord.vocab.types import ESTIMATORS
+
+TOP_KEYS: Final = (
+    "name",
+    "bus",
+    "dbc",
+    "inputs",
+    "messages",
+    "vehicle",
+    "estimator",
+    "supervisor",
+    "output",
+    "outputs",
+    "state",
+    "logging",
+)
+
+
+def load_config(path: str | Path | None) -> Config:
+    """Load and validate a configuration file (None: the embedded reference vehicle).
+
+    Raises :class:`ConfigError` listing every problem found.
+    """
+    p = default_config_path() if path is None else Path(path)
+    source = str(p) if path is not None else f"{p} (embedded default)"
+    raw = read_yaml(p, source)
+    return build_config(LoadContext(source, p.absolute().parent), raw, None if path is None else p)
+
+
+def build_config(ctx: LoadContext, raw: Any, path: Path | None) -> Config:
+    """Every section of the parsed document ``raw``; raises :class:`ConfigError` with all problems."""
+    if not isinstance(raw, Mapping):
+        raise ConfigError([f"{ctx.source}: the file must be a YAML mapping of sections"])
+    ctx.check_keys(raw, TOP_KEYS, "")
+    name = raw.get("name", "")
+    if not isinstance(name, str):
+        ctx.err("name", "must be a string")
+        name = ""
+    settings = _build_settings(ctx, raw)
+    dbc_paths = settings["dbc_paths"]
+    db_ok = bool(dbc_paths) and len(ctx.db.messages) > 0
+    msg_overrides = ctx.section(raw, "messages")
+    inputs = build_inputs(ctx, ctx.section(raw, "inputs", required=True), db_ok)
+    outputs = build_outputs(ctx, ctx.section(raw, "outputs"), db_ok)
+    used = dict.fromkeys([m.message for m in inputs.values()] + [o.message for o in outputs.values()])
+    messages = build_messages(ctx, msg_overrides, list(used), db_ok)
+    if ctx.errors:
+        raise ConfigError(ctx.errors)
+    assert all(v is not None for v in settings.values())
+    return Config(
+        path=path,
+        source=ctx.source,
+        bus=settings["bus"],
+        dbc_paths=tuple(dbc_paths),
+        inputs=inputs,
+        messages=messages,
+        vehicle=settings["vehicle"],
+        estimator=settings["estimator"],
+        supervisor=settings["supervisor"],
+        output=settings["output"],
+        outputs=outputs,
+        state=settings["state"],
+        logging=settings["logging"],
+        name=name,
+        database=ctx.db,
+        warnings=tuple(ctx.warnings),
+        _fingerprint=fingerprint(settings["vehicle"], inputs, dbc_paths),
+    )
+
+
+def _build_settings(ctx: LoadContext, raw: Mapping[str, Any]) -> dict[str, Any]:
+    """The sections that need no DBC, and the DBC files, in the order their problems are listed."""
+    s: dict[str, Any] = {"bus": ctx.build_dataclass(BusConfig, ctx.section(raw, "bus"), "bus")}
+    s["dbc_paths"] = ctx.load_dbcs(raw.get("dbc"))
+    s["vehicle"] = build_vehicle(ctx, ctx.section(raw, "vehicle", required=True))
+    estimator = ctx.build_dataclass(EstimatorSettings, ctx.section(raw, "estimator"), "estimator")
+    if estimator is not None and estimator.method not in ESTIMATORS:
+        ctx.err("estimator.method", f"unknown method {estimator.method!r}; one of {', '.join(ESTIMATORS)}")
+    if estimator is not None and not estimator.rate_hz > 0:
+        ctx.err("estimator.rate_hz", "must be positive")
+    s["estimator"] = estimator
+    s["supervisor"] = ctx.build_dataclass(SupervisorSettings, ctx.section(raw, "supervisor"), "supervisor")
+    s["output"] = ctx.build_dataclass(OutputSettings, ctx.section(raw, "output"), "output")
+    state = ctx.build_dataclass(StateConfig, ctx.section(raw, "state"), "state")
+    if state is not None:
+        sp = ctx.expand_path(state.path, "state.path")
+        state = dataclasses.replace(state, path=str(sp)) if sp is not None else None
+    s["state"] = state
+    logging_cfg = ctx.build_dataclass(LoggingConfig, ctx.section(raw, "logging"), "logging")
+    if logging_cfg is not None:
+        if logging_cfg.format not in LOG_FORMATS:
+            ctx.err("logging.format", f"must be auto, json or console, got {logging_cfg.format!r}")
+        if logging_cfg.level.upper() not in LOG_LEVELS:
+            ctx.err("logging.level", f"unknown level {logging_cfg.level!r}")
+    s["logging"] = logging_cfg
+    return s

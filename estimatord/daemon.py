@@ -31,7 +31,6 @@ import contextlib
 import math
 import os
 import signal
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -42,7 +41,7 @@ from typing import Any, Final
 import can
 import numpy as np
 
-from estimatord.config import Config, ConfigError, load_config
+from estimatord.config import Config, ConfigError, load_config, report_config_error
 from estimatord.io.bus import open_bus
 from estimatord.io.notify import SystemdNotifier
 from estimatord.io.reconnect import LinkState, ManagedBus
@@ -772,11 +771,7 @@ def main_run(
         config = load_config(config_path)
     except ConfigError as exc:
         # The same messages as check-config, on stderr (journald records them).
-        for line in exc.errors:
-            print(f"error: {line}", file=sys.stderr)
-        n = len(exc.errors)
-        print(f"estimatord run: configuration invalid, {n} problem{'s' if n != 1 else ''}", file=sys.stderr)
-        return EXIT_CONFIG
+        return report_config_error(exc, "estimatord run", status=EXIT_CONFIG)
     fmt = log_format or os.environ.get("ESTIMATORD_LOG_FORMAT") or config.logging.format
     level = log_level or config.logging.level
     configure_logging(fmt, level)

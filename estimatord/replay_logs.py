@@ -323,14 +323,12 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     if not args.out:
         print("estimatord replay: --out is required (the estimates CSV; a folder for several logs)", file=err)
         return EXIT_USAGE
-    from estimatord.config import ConfigError, load_config
+    from estimatord.config import ConfigError, load_config, report_config_error
 
     try:
         load_config(args.config)  # validate once here, so a bad configuration is one message, not N
     except ConfigError as exc:
-        for line in exc.errors:
-            print(f"error: {line}", file=err)
-        return EXIT_USAGE
+        return report_config_error(exc, "estimatord replay", status=EXIT_USAGE, stream=err)
     missing = [str(p) for p in logs if not p.is_file()]
     if missing:
         print(f"estimatord replay: no such file: {', '.join(missing)}", file=err)

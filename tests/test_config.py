@@ -318,6 +318,32 @@ def test_check_config_command_fails_naming_problems(
     assert "2 problems found" in err
 
 
+def test_bad_quality_is_reported_with_the_other_problems(tmp_path: Path) -> None:
+    doc = ref()
+    doc["inputs"]["engine_torque_nm"]["quality"] = {"signal": 3}  # used to crash the loader
+    doc["inputs"]["engine_torque_nm"]["scale"] = 0
+    errs = "\n".join(errors_of(write(tmp_path, doc)))
+    assert "inputs.engine_torque_nm.quality.signal: missing or not a signal name" in errs
+    assert "inputs.engine_torque_nm.scale: must not be zero" in errs
+
+
+def test_report_config_error_one_line_per_problem_and_a_summary() -> None:
+    import io
+
+    from estimatord.config import report_config_error
+
+    err = io.StringIO()
+    exc = ConfigError(["car.yaml: a: bad", "car.yaml: b: worse"])
+    assert report_config_error(exc, "estimatord run", stream=err) == 2
+    assert err.getvalue().splitlines() == [
+        "error: car.yaml: a: bad",
+        "error: car.yaml: b: worse",
+        "estimatord run: configuration invalid, 2 problems found",
+    ]
+    assert report_config_error(ConfigError(["x"]), "check-config", status=1, stream=err) == 1
+    assert err.getvalue().endswith("check-config: configuration invalid, 1 problem found\n")
+
+
 def test_available_is_a_fresh_copy() -> None:
     c = load_config(None)
     a = c.available

@@ -10,7 +10,7 @@ import argparse
 import sys
 from typing import Any
 
-from estimatord.config import ConfigError, load_config
+from estimatord.config import ConfigError, load_config, report_config_error
 
 
 def add_parser(sub: Any) -> None:
@@ -31,11 +31,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         cfg = load_config(args.file)
     except ConfigError as exc:
-        for line in exc.errors:
-            print(f"error: {line}", file=sys.stderr)
-        n = len(exc.errors)
-        print(f"check-config: {n} problem{'s' if n != 1 else ''} found", file=sys.stderr)
-        return 1
+        return report_config_error(exc, "check-config", status=1)
     for w in cfg.warnings:
         print(f"warning: {w}", file=sys.stderr)
     if args.quiet:

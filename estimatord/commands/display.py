@@ -40,16 +40,14 @@ def add_parser(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     import can
 
-    from estimatord.config import ConfigError, load_config
+    from estimatord.config import ConfigError, load_config, report_config_error
     from estimatord.display import run_display
     from estimatord.io.codec import OutputDecoder
 
     try:
         config = load_config(args.config)
     except ConfigError as exc:
-        for line in exc.errors:
-            print(f"error: {line}", file=sys.stderr)
-        return 2
+        return report_config_error(exc, "estimatord display")
     if not args.interval > 0:
         print("estimatord display: --interval must be positive", file=sys.stderr)
         return 2

@@ -136,13 +136,12 @@ def run(args: argparse.Namespace) -> int:
     if args.signals is None:
         print("estimatord replay: give LOG files or --signals FILE.csv", file=sys.stderr)
         return 2
-    from estimatord.config import ConfigError, load_config
+    from estimatord.config import ConfigError, load_config, report_config_error
 
     try:
         cfg = load_config(args.config)
     except ConfigError as exc:
-        print(f"estimatord replay: {exc}", file=sys.stderr)
-        return 2
+        return report_config_error(exc, "estimatord replay")
     est_settings = cfg.estimator
     if args.estimator is not None:
         est_settings = dataclasses.replace(est_settings, method=args.estimator)

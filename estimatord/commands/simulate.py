@@ -81,13 +81,12 @@ def run(args: argparse.Namespace) -> int:
 
     config: Any
     if args.config:
-        from estimatord.config import ConfigError, load_config
+        from estimatord.config import ConfigError, load_config, report_config_error
 
         try:
             config = load_config(args.config)
         except ConfigError as exc:
-            print(f"estimatord simulate: {exc}", file=sys.stderr)
-            return 2
+            return report_config_error(exc, "estimatord simulate")
     else:
         config = reference_config()
     errors = ErrorModel.preset(args.errors)

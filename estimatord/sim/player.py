@@ -142,7 +142,7 @@ def signals_to_frames(config: Any, t: np.ndarray, x: np.ndarray) -> Iterable[can
 def play_signals_table(args: argparse.Namespace) -> int:
     """``simulate --bus --signals FILE.csv``."""
     from estimatord.commands.replay import read_signals
-    from estimatord.config import ConfigError, load_config
+    from estimatord.config import ConfigError, load_config, report_config_error
 
     problem = _check_scale(args)
     if problem:
@@ -151,9 +151,7 @@ def play_signals_table(args: argparse.Namespace) -> int:
     try:
         config = load_config(args.config)
     except ConfigError as exc:
-        for line in exc.errors:
-            print(f"error: {line}", file=sys.stderr)
-        return 2
+        return report_config_error(exc, "estimatord simulate")
     try:
         with open(args.signals, newline="", encoding="utf-8") as fh:
             table = read_signals(fh)

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING, Any, Final
 
 import can
 
+from estimatord.config.errors import EXIT_CONFIG as CONFIG_EXIT_STATUS
 from estimatord.io.notify import SystemdNotifier
 from estimatord.io.reconnect import LinkState
 from estimatord.vocab.types import DaemonState
@@ -20,7 +21,7 @@ if TYPE_CHECKING:
 
 EXIT_OK: Final = 0
 EXIT_FATAL: Final = 1
-EXIT_CONFIG: Final = 2
+EXIT_CONFIG: Final = CONFIG_EXIT_STATUS  # one definition: the configuration error handler's
 EXIT_ALREADY_RUNNING: Final = 3
 
 #: Environment variable naming a file whose existence stalls the control task (fault injection for the

@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import asyncio
 import os
-import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -70,7 +69,7 @@ def main_run(
 ) -> int:
     """``estimatord run``: validate the configuration, then run until a signal. Returns the exit status."""
     # Late imports: the CLI imports every command's parser; only `run` needs these.
-    from estimatord.config import ConfigError, load_config
+    from estimatord.config import ConfigError, load_config, report_config_error
     from estimatord.daemon import Daemon
     from estimatord.daemon_options import EXIT_CONFIG, EXIT_FATAL, DaemonOptions
     from estimatord.logging_setup import configure_logging, get_logger
@@ -79,11 +78,7 @@ def main_run(
         config = load_config(config_path)
     except ConfigError as exc:
         # The same messages as check-config, on stderr (journald records them).
-        for line in exc.errors:
-            print(f"error: {line}", file=sys.stderr)
-        n = len(exc.errors)
-        print(f"estimatord run: configuration invalid, {n} problem{'s' if n != 1 else ''}", file=sys.stderr)
-        return EXIT_CONFIG
+        return report_config_error(exc, "estimatord run", status=EXIT_CONFIG)
     fmt = log_format or os.environ.get("ESTIMATORD_LOG_FORMAT") or config.logging.format
     level = log_level or config.logging.level
     configure_logging(fmt, level)

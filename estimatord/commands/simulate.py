@@ -54,7 +54,7 @@ def add_parser(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from estimatord.sim.scenarios import SCENARIOS, list_scenarios
+    from estimatord.sim.scenarios import list_scenarios
 
     if args.list:
         width = max(len(n) for n, _ in list_scenarios())
@@ -65,19 +65,27 @@ def run(args: argparse.Namespace) -> int:
         from estimatord.sim.player import play_signals_table
 
         return play_signals_table(args)
-    if not args.scenario:
-        print("estimatord simulate: a SCENARIO is required (or --list)", file=sys.stderr)
+    problem = _usage_problem(args)
+    if problem:
+        print(f"estimatord simulate: {problem}", file=sys.stderr)
         return 2
-    if args.scenario not in SCENARIOS:
-        print(f"estimatord simulate: unknown scenario {args.scenario!r}; known: {', '.join(SCENARIOS)}",
-              file=sys.stderr)
-        return 2
-    if not args.out_dir and not args.bus:
-        print("estimatord simulate: --out-dir DIR is required", file=sys.stderr)
-        return 2
+    return _simulate(args)
 
+
+def _usage_problem(args: argparse.Namespace) -> str | None:
+    from estimatord.sim.scenarios import SCENARIOS
+
+    if not args.scenario:
+        return "a SCENARIO is required (or --list)"
+    if args.scenario not in SCENARIOS:
+        return f"unknown scenario {args.scenario!r}; known: {', '.join(SCENARIOS)}"
+    if not args.out_dir and not args.bus:
+        return "--out-dir DIR is required"
+    return None
+
+
+def _simulate(args: argparse.Namespace) -> int:
     from estimatord.sim.scenarios import reference_config, run_scenario
-    from estimatord.sim.writers import write_drive
 
     config: Any
     if args.config:
@@ -109,6 +117,12 @@ def run(args: argparse.Namespace) -> int:
         from estimatord.sim.player import play_result
 
         return play_result(result, config, args)
+    return _write(args, result, config, t0, t_sim)
+
+
+def _write(args: argparse.Namespace, result: Any, config: Any, t0: float, t_sim: float) -> int:
+    from estimatord.sim.writers import write_drive
+
     traffic: tuple[str, ...] = ()
     if not args.no_traffic:
         if config is None:

@@ -82,8 +82,9 @@ class Broadcaster:
         self, role: str, est: Estimate, health: StatusHealth, now: float, probe: bool = False
     ) -> can.Message | None:
         try:
+            msg: can.Message | None
             if role == "mass":
-                return self.packer.pack(
+                msg = self.packer.pack(
                     "mass",
                     {
                         "value": est.mass_kg,
@@ -92,8 +93,9 @@ class Broadcaster:
                         "restored": int(est.restored),
                     },
                 )
+                return msg
             if role == "gradient":
-                return self.packer.pack(
+                msg = self.packer.pack(
                     "gradient",
                     {
                         "value": est.gradient_pct,
@@ -108,7 +110,7 @@ class Broadcaster:
         return None
 
     def _pack_status(self, est: Estimate, health: StatusHealth, probe: bool) -> can.Message | None:
-        msg = self.packer.pack(
+        msg: can.Message | None = self.packer.pack(
             "status",
             {
                 "reasons": est.reasons,

@@ -139,7 +139,8 @@ class TickPipeline:
 
     def inputs_timed_out(self, inputs: np.ndarray) -> np.ndarray:
         """[T] bool: a mapped input is stale or invalid in each snapshot row."""
-        return np.any(self._available & ~np.isfinite(np.atleast_2d(inputs)), axis=1)
+        bad: np.ndarray = np.any(self._available & ~np.isfinite(np.atleast_2d(inputs)), axis=1)
+        return bad
 
     def _track_adaptation(self, row: np.ndarray) -> bool:
         """Count unpaused adaptation time; True when it confirms a restored mass (the flag clears)."""

@@ -38,7 +38,7 @@ from typing import Any, Final, TextIO
 
 import numpy as np
 
-from estimatord.estimates_csv import CSV_FORMATS, read_estimates_csv, write_estimates_csv  # noqa: F401
+from estimatord.estimates_csv import write_estimates_csv
 from estimatord.progress import ProgressBar
 from estimatord.vocab.estimate import (
     E_COND,

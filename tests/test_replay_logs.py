@@ -15,9 +15,9 @@ from tools_support import frames_from_signals, synthetic_signals
 
 from estimatord.cli import main as cli_main
 from estimatord.config import Config, load_config
+from estimatord.estimates_csv import read_estimates_csv
 from estimatord.io.logs import LogFormatError, LogReader, log_format, mf4_available, read_log, write_log
 from estimatord.pipeline import ReplayResult, TickPipeline
-from estimatord.replay_logs import read_estimates_csv
 
 FORMATS = ["log", "asc", "blf", "trc", "csv", "mf4"]
 

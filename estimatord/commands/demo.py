@@ -188,7 +188,8 @@ def _choose_bus(args: argparse.Namespace) -> tuple[str, str, float] | str:
 
 async def run_demo(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
     from estimatord.config import load_config
-    from estimatord.daemon import Daemon, DaemonOptions
+    from estimatord.daemon import Daemon
+    from estimatord.daemon_options import DaemonOptions
     from estimatord.io.notify import SystemdNotifier
     from estimatord.logging_setup import configure_logging, get_logger
 

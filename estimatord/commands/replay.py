@@ -25,13 +25,13 @@ import numpy as np
 
 from estimatord.core.estimator import Estimator
 from estimatord.core.resample import resample
-from estimatord.replay_logs import write_estimates_csv
+from estimatord.estimates_csv import write_estimates_csv
 from estimatord.vocab.types import ESTIMATORS, INPUT_INDEX, N_INPUTS
 
 MAX_REPORTED_LINES = 5
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:
+def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "replay",
         help="run the estimator over recorded CAN logs (LOG...) or a table of signals (--signals CSV)",

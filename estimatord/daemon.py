@@ -128,7 +128,8 @@ class Daemon:
     def __init__(self, config: Config, options: DaemonOptions | None = None, log: Any = None) -> None:
         # Late imports: the core and codec are heavy (numba, cantools) and the CLI imports this module.
         from estimatord.core.estimator import Estimator
-        from estimatord.io.codec import InputDecoder, OutputPacker
+        from estimatord.io.rx import InputDecoder
+        from estimatord.io.tx import OutputPacker
 
         self.config = config
         self.options = options or DaemonOptions()
@@ -253,7 +254,7 @@ class Daemon:
         scratch.step(x)
         # Also the output stage: pack every frame once (cantools builds its codecs lazily).
         for role, _, _ in self._outputs:
-            self._pack(role, self.row, probe=True)
+            self._pack(role, self.row, 0.0, probe=True)  # a probe: the frame and its stamp are discarded
         return time.perf_counter() - t0
 
     # ------------------------------------------------------------------------------------------- running --
@@ -477,21 +478,21 @@ class Daemon:
         for entry in self._outputs:
             role, period, due = entry
             if role in force_roles:
-                self._send(role)
+                self._send(role, now)
                 continue
             if now + 1e-9 < due:
                 continue
-            self._send(role)
+            self._send(role, now)
             # Next slot on this frame's own grid; after a long gap (stall), restart the grid from now.
             due = now + period if due == 0.0 or now - due > period else due + period
             entry[2] = due
 
-    def _send(self, role: str) -> None:
-        msg = self._pack(role, self.row)
+    def _send(self, role: str, now: float) -> None:
+        msg = self._pack(role, self.row, now)
         if msg is not None:
             self.bus.send(msg)
 
-    def _pack(self, role: str, row: np.ndarray, probe: bool = False) -> can.Message | None:
+    def _pack(self, role: str, row: np.ndarray, now: float, probe: bool = False) -> can.Message | None:
         h = self.health
         try:
             if role == "mass":
@@ -503,6 +504,7 @@ class Daemon:
                         "status": self._mass_status_out(row),
                         "restored": int(h.restored),
                     },
+                    now,
                 )
             if role == "gradient":
                 return self.packer.pack(
@@ -512,6 +514,7 @@ class Daemon:
                         "std": float(row[R_GRAD_STD]),
                         "status": _status_or_fault(row[R_GRAD_STATUS]),
                     },
+                    now,
                 )
             if role == "status":
                 faults = self._decoder_fault_total()
@@ -529,6 +532,7 @@ class Daemon:
                         "state_restore_failed": int(h.state_restore_failed),
                         "overrun_count": min(overruns, 254),
                     },
+                    now,
                 )
                 if not probe:
                     self._decoder_faults_at_status = faults

@@ -1,7 +1,7 @@
 """The cockpit display node: estimatord's output frames in, what a driver-facing display may show out.
 
 It receives the mass, gradient and status frames like a production receiver (through
-:class:`~estimatord.io.codec.OutputDecoder`: length, E2E checksum, alive counter, timeout of
+:class:`~estimatord.io.output_decoder.OutputDecoder`: length, E2E checksum, alive counter, timeout of
 ``timeout_factor`` x cycle time per message) and turns the latest accepted values into a *display state*
 that never carries a number the receiver may not trust:
 
@@ -34,7 +34,7 @@ from typing import Any, Final, TextIO
 
 import can
 
-from estimatord.io.codec import OutputDecoder
+from estimatord.io.output_decoder import OutputDecoder
 from estimatord.vocab.types import DaemonState, EstimateStatus, Reason
 
 #: Decoder counter kinds that mean a received frame was refused (shown as a warning).

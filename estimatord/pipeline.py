@@ -78,7 +78,7 @@ class TickPipeline:
     def __init__(self, config: Config, estimator: Any = None, decoder: Any = None) -> None:
         # Late imports: numba and cantools are heavy; the CLI imports modules that import this one.
         from estimatord.core.estimator import Estimator
-        from estimatord.io.codec import InputDecoder
+        from estimatord.io.rx import InputDecoder
 
         self.config = config
         self.decoder = decoder if decoder is not None else InputDecoder(config)

@@ -18,7 +18,8 @@ import can
 import numpy as np
 
 from estimatord.config import load_config
-from estimatord.io.codec import InputDecoder, InputPacker, OutputPacker
+from estimatord.io.rx import InputDecoder
+from estimatord.io.tx import InputPacker, OutputPacker
 from estimatord.vocab.types import INPUT_INDEX, N_INPUTS
 
 
@@ -99,9 +100,9 @@ def main() -> None:
     op = OutputPacker(cfg)
     t0 = time.perf_counter()
     for _ in range(3000):
-        op.pack_mass(1900.0, 50.0, 2)
-        op.pack_gradient(1.0, 0.2, 2)
-        op.pack_status(0, 100.0, 1)
+        op.pack_mass(1900.0, 50.0, 2, t=0.0)
+        op.pack_gradient(1.0, 0.2, 2, t=0.0)
+        op.pack_status(0, 100.0, 1, t=0.0)
     print(f"OutputPacker encode: {9000 / (time.perf_counter() - t0):,.0f} frames/s")
 
 

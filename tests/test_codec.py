@@ -12,10 +12,14 @@ import pytest
 from cantools.autosar.end_to_end import compute_profile2_crc, compute_profile5_crc
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from tools_support import with_bad_checksum, with_counter
 
 from estimatord.config import Config, load_config
-from estimatord.io.codec import MAX_BAD_COUNTER, InputDecoder, InputPacker, OutputDecoder, OutputPacker
 from estimatord.io.e2e import Checksum, crc8_h2f, crc16_ccitt_false, profile2_crc, profile5_crc
+from estimatord.io.frame_supervisor import MAX_BAD_COUNTER
+from estimatord.io.output_decoder import OutputDecoder
+from estimatord.io.rx import InputDecoder
+from estimatord.io.tx import InputPacker, OutputPacker
 from estimatord.vocab.types import INPUT_INDEX, INPUT_NAMES, N_INPUTS, DaemonState, EstimateStatus, Reason
 
 I = INPUT_INDEX  # noqa: E741
@@ -74,10 +78,10 @@ def nominal_vector(**over: float) -> np.ndarray:
 
 
 def frame(
-    cfg: Config, name: str, x: np.ndarray | None = None, packer: InputPacker | None = None, **kw: object
+    cfg: Config, name: str, x: np.ndarray | None = None, packer: InputPacker | None = None
 ) -> can.Message:
     p = packer or InputPacker(cfg)
-    return p.encode(name, nominal_vector() if x is None else x, 0.0, **kw)  # type: ignore[arg-type]
+    return p.encode(name, nominal_vector() if x is None else x, 0.0)
 
 
 def test_round_trip_every_input(cfg: Config) -> None:
@@ -164,7 +168,7 @@ def test_wrong_length_dropped_whole(cfg: Config) -> None:
 
 def test_bad_checksum_dropped_whole(cfg: Config) -> None:
     dec = InputDecoder(cfg)
-    bad = frame(cfg, "ECM_Engine1", corrupt_crc=True)
+    bad = with_bad_checksum(cfg, frame(cfg, "ECM_Engine1"))
     assert not dec.decode(bad, now=0.0)
     # One flipped payload bit with the old CRC: also refused.
     good = frame(cfg, "ECM_Engine1")
@@ -182,7 +186,7 @@ def test_bad_checksum_dropped_whole(cfg: Config) -> None:
 
 def test_profile2_data_id_depends_on_counter(cfg: Config) -> None:
     """ESP_WheelSpeeds uses a 16-entry DataIDList: a frame whose counter was altered fails its CRC."""
-    m = frame(cfg, "ESP_WheelSpeeds", counter=3)
+    m = with_counter(cfg, frame(cfg, "ESP_WheelSpeeds"), 3)
     data = bytearray(m.data)
     data[1] = (data[1] & 0xF0) | 4
     dec = InputDecoder(cfg)
@@ -206,11 +210,8 @@ def _feed(
     packer = InputPacker(cfg)
     out = []
     for k, c in enumerate(counters):
-        out.append(
-            dec.decode(
-                packer.encode(name, nominal_vector() if x is None else x, 0.0, counter=c), now=t0 + k * dt
-            )
-        )
+        m = with_counter(cfg, packer.encode(name, nominal_vector() if x is None else x, 0.0), c)
+        out.append(dec.decode(m, now=t0 + k * dt))
     return out
 
 
@@ -469,7 +470,7 @@ def test_output_round_trip_and_e2e(cfg: Config) -> None:
 def test_output_nan_never_unmarked(cfg: Config, bad: float) -> None:
     op, od = OutputPacker(cfg), OutputDecoder(cfg)
     db = cfg.database.get_message_by_name("ESTD_Mass")
-    m = op.pack_mass(bad, 50.0, EstimateStatus.VALID)
+    m = op.pack_mass(bad, 50.0, EstimateStatus.VALID, t=0.0)
     assert m is not None
     d = db.decode(m.data, decode_choices=True)
     assert d["MassValue"] == "NotAvailable" and d["MassStatus"] == "Invalid"
@@ -477,7 +478,7 @@ def test_output_nan_never_unmarked(cfg: Config, bad: float) -> None:
     got = od.latest("mass", 0.0)
     assert got is not None and math.isnan(got["value"]) and got["status"] == EstimateStatus.INVALID
     # NaN spread: value kept, spread NotAvailable, status INVALID.
-    m2 = op.pack_gradient(1.0, bad, EstimateStatus.VALID)
+    m2 = op.pack_gradient(1.0, bad, EstimateStatus.VALID, t=0.0)
     assert m2 is not None
     d2 = cfg.database.get_message_by_name("ESTD_Gradient").decode(m2.data, decode_choices=True)
     assert d2["GradientStd"] == "NotAvailable" and d2["GradientStatus"] == "Invalid"
@@ -486,30 +487,31 @@ def test_output_nan_never_unmarked(cfg: Config, bad: float) -> None:
 def test_output_fault_and_stale_status(cfg: Config) -> None:
     op = OutputPacker(cfg)
     db = cfg.database.get_message_by_name("ESTD_Mass")
-    f = op.pack_mass(math.nan, math.nan, EstimateStatus.FAULT)
+    f = op.pack_mass(math.nan, math.nan, EstimateStatus.FAULT, t=0.0)
     assert f is not None and db.decode(f.data, decode_choices=True)["MassStatus"] == "Fault"
-    s = op.pack_mass(1900.0, 40.0, EstimateStatus.VALID, stale=True)
+    # Stale inputs: the core reports INVALID, and so does the frame (no separate "stale" flag).
+    s = op.pack_mass(1900.0, 40.0, EstimateStatus.INVALID, t=0.0)
     assert s is not None and db.decode(s.data, decode_choices=True)["MassStatus"] == "Invalid"
-    u = op.pack_mass(1900.0, 40.0, 17)  # not an EstimateStatus
+    u = op.pack_mass(1900.0, 40.0, 17, t=0.0)  # not an EstimateStatus
     assert u is not None and db.decode(u.data, decode_choices=True)["MassStatus"] == "Fault"
 
 
 def test_output_clamps_to_range(cfg: Config) -> None:
     op = OutputPacker(cfg)
     dbm = cfg.database.get_message_by_name("ESTD_Mass")
-    m = op.pack_mass(9000.0, -5.0, EstimateStatus.VALID)
+    m = op.pack_mass(9000.0, -5.0, EstimateStatus.VALID, t=0.0)
     assert m is not None
     d = dbm.decode(m.data)
     assert d["MassValue"] == pytest.approx(6000.0) and d["MassStd"] == 0.0 and d["MassStatus"] == "Valid"
-    g = op.pack_gradient(-250.0, 99.0, EstimateStatus.VALID)
+    g = op.pack_gradient(-250.0, 99.0, EstimateStatus.VALID, t=0.0)
     assert g is not None
     dg = cfg.database.get_message_by_name("ESTD_Gradient").decode(g.data)
     assert dg["GradientValue"] == pytest.approx(-100.0) and dg["GradientStd"] == pytest.approx(40.0)
-    s = op.pack_status(0, math.inf, DaemonState.DEGRADED, overrun_count=10_000)
+    s = op.pack_status(0, math.inf, DaemonState.DEGRADED, overrun_count=10_000, t=0.0)
     assert s is not None
     ds = cfg.database.get_message_by_name("ESTD_Status").decode(s.data)
     assert ds["CondNumberLog10"] == pytest.approx(12.5) and ds["OverrunCount"] == 254
-    s2 = op.pack_status(0, math.nan, DaemonState.STARTING)
+    s2 = op.pack_status(0, math.nan, DaemonState.STARTING, t=0.0)
     assert s2 is not None
     assert (
         cfg.database.get_message_by_name("ESTD_Status").decode(s2.data)["CondNumberLog10"] == "NotAvailable"
@@ -521,7 +523,7 @@ def test_output_counter_increments_and_decoder_supervises(cfg: Config) -> None:
     db = cfg.database.get_message_by_name("ESTD_Gradient")
     seen = []
     for k in range(300):
-        m = op.pack_gradient(0.5, 0.1, EstimateStatus.VALID)
+        m = op.pack_gradient(0.5, 0.1, EstimateStatus.VALID, t=k * 0.05)
         assert m is not None
         seen.append(db.decode(m.data)["ESTD_Gradient_Counter"])
         assert od.decode(m, now=k * 0.05) == "gradient"
@@ -540,7 +542,7 @@ def test_generic_pack(cfg: Config) -> None:
     b = OutputPacker(cfg).pack_mass(1950.0, 30.0, 2, False, t=0.0)
     assert a is not None and b is not None and a.data == b.data
     with pytest.raises(KeyError):
-        op.pack("speed", {})
+        op.pack("speed", {}, t=0.0)
 
 
 # --------------------------------------------------------------------------------------------- checksums

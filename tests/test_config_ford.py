@@ -18,7 +18,8 @@ import pytest
 
 from estimatord.cli import main
 from estimatord.config import Config, load_config
-from estimatord.io.codec import InputDecoder, InputPacker
+from estimatord.io.rx import InputDecoder
+from estimatord.io.tx import InputPacker
 from estimatord.vocab.types import INPUT_INDEX, N_INPUTS
 
 REPO = Path(__file__).resolve().parents[1]

@@ -24,8 +24,8 @@ from daemon_support import daemon
 from estimatord.clock import run_virtual
 from estimatord.config import Config, load_config
 from estimatord.daemon import EXIT_ALREADY_RUNNING, EXIT_OK, Daemon, DaemonOptions
-from estimatord.io.codec import OutputDecoder
 from estimatord.io.notify import SystemdNotifier
+from estimatord.io.output_decoder import OutputDecoder
 from estimatord.io.player import play_signals
 from estimatord.io.state import LearnedState, encode_state, load_state, save_state
 from estimatord.logging_setup import configure_logging, get_logger

@@ -11,7 +11,8 @@ import pytest
 
 from estimatord.config import Config, load_config
 from estimatord.display import display_state, reason_names, render_text, run_display, slope_indicator
-from estimatord.io.codec import OutputDecoder, OutputPacker
+from estimatord.io.output_decoder import OutputDecoder
+from estimatord.io.tx import OutputPacker
 from estimatord.vocab.types import DaemonState, EstimateStatus, Reason
 
 
@@ -31,9 +32,9 @@ def test_valid_values_shown_then_no_data_after_timeout(config: Config) -> None:
     _feed(
         dec,
         [
-            pk.pack_mass(2150.0, 12.0, EstimateStatus.VALID),
-            pk.pack_gradient(4.25, 0.3, EstimateStatus.HELD),
-            pk.pack_status(int(Reason.BRAKING | Reason.HOLD_OFF), 120.0, DaemonState.RUNNING),
+            pk.pack_mass(2150.0, 12.0, EstimateStatus.VALID, t=10.0),
+            pk.pack_gradient(4.25, 0.3, EstimateStatus.HELD, t=10.0),
+            pk.pack_status(int(Reason.BRAKING | Reason.HOLD_OFF), 120.0, DaemonState.RUNNING, t=10.0),
         ],
         now=10.0,
     )
@@ -64,7 +65,7 @@ def test_valid_values_shown_then_no_data_after_timeout(config: Config) -> None:
 @pytest.mark.parametrize("status", [EstimateStatus.INIT, EstimateStatus.INVALID, EstimateStatus.FAULT])
 def test_untrusted_status_shows_no_number(config: Config, status: EstimateStatus) -> None:
     pk, dec = OutputPacker(config), OutputDecoder(config)
-    _feed(dec, [pk.pack_mass(2150.0, 12.0, status)], now=1.0)
+    _feed(dec, [pk.pack_mass(2150.0, 12.0, status, t=1.0)], now=1.0)
     s = display_state(dec, 1.01)
     assert s["mass"]["value"] is None and s["mass"]["state"] == status.name.lower()
     assert "2150" not in render_text(s)
@@ -72,9 +73,9 @@ def test_untrusted_status_shows_no_number(config: Config, status: EstimateStatus
 
 def test_nan_value_is_invalid_and_restored_flag_shown(config: Config) -> None:
     pk, dec = OutputPacker(config), OutputDecoder(config)
-    _feed(dec, [pk.pack_gradient(float("nan"), 0.2, EstimateStatus.VALID)], now=1.0)
+    _feed(dec, [pk.pack_gradient(float("nan"), 0.2, EstimateStatus.VALID, t=1.0)], now=1.0)
     assert display_state(dec, 1.01)["gradient"] == {"state": "invalid", "value": None, "std": None}
-    _feed(dec, [pk.pack_mass(1980.0, 150.0, EstimateStatus.CONVERGING, restored=True)], now=1.0)
+    _feed(dec, [pk.pack_mass(1980.0, 150.0, EstimateStatus.CONVERGING, restored=True, t=1.0)], now=1.0)
     s = display_state(dec, 1.01)
     assert s["mass"]["restored"] is True and s["mass"]["state"] == "converging"
     assert "restored, not yet confirmed" in render_text(s)
@@ -82,8 +83,8 @@ def test_nan_value_is_invalid_and_restored_flag_shown(config: Config) -> None:
 
 def test_bad_checksum_frame_is_rejected_and_flagged(config: Config) -> None:
     pk, dec = OutputPacker(config), OutputDecoder(config)
-    _feed(dec, [pk.pack_mass(2000.0, 10.0, EstimateStatus.VALID)], now=1.0)
-    bad = pk.pack_mass(2500.0, 10.0, EstimateStatus.VALID)
+    _feed(dec, [pk.pack_mass(2000.0, 10.0, EstimateStatus.VALID, t=1.0)], now=1.0)
+    bad = pk.pack_mass(2500.0, 10.0, EstimateStatus.VALID, t=1.05)
     assert bad is not None
     data = bytearray(bad.data)
     data[4] ^= 0x10  # flip a bit of the value: the E2E CRC no longer matches
@@ -177,9 +178,9 @@ def test_once_mode_prints_one_state_or_fails_without_frames(config: Config) -> N
     pk = OutputPacker(config)
     try:
         for m in (
-            pk.pack_mass(1990.0, 20.0, EstimateStatus.CONVERGING),
-            pk.pack_gradient(1.5, 0.4, EstimateStatus.VALID),
-            pk.pack_status(int(Reason.LOW_SPEED), 10.0, DaemonState.RUNNING),
+            pk.pack_mass(1990.0, 20.0, EstimateStatus.CONVERGING, t=0.0),
+            pk.pack_gradient(1.5, 0.4, EstimateStatus.VALID, t=0.0),
+            pk.pack_status(int(Reason.LOW_SPEED), 10.0, DaemonState.RUNNING, t=0.0),
         ):
             assert m is not None
             tx.send(m)

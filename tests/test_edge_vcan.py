@@ -30,7 +30,8 @@ from cantools.autosar.end_to_end import compute_profile2_crc
 
 from estimatord.config import Config, load_config
 from estimatord.io.bus import open_bus
-from estimatord.io.codec import InputDecoder, InputPacker, OutputPacker
+from estimatord.io.rx import InputDecoder
+from estimatord.io.tx import InputPacker, OutputPacker
 from estimatord.vocab.types import INPUT_INDEX, N_INPUTS, EstimateStatus
 
 pytestmark = pytest.mark.vcan
@@ -199,7 +200,7 @@ def test_canplayer_log_decoded_and_kernel_filters(
     assert sum(v for k, v in dec.counters.items() if k != "rx") == 0  # counters in sequence, CRCs good
     # The last frames may be older than their timeouts by now: judge each input as of its message's last
     # arrival (the decoder's own record of it).
-    status = dec.message_status()
+    status = dec.message_status(time.monotonic())
     now = time.monotonic()
     for name, v in {**EXPECTED, "ignition_on": 1.0, "door_open": 0.0}.items():
         t_last = now - status[cfg.inputs[name].message]["age_s"]
@@ -293,7 +294,7 @@ def test_bad_frames_dropped_counted_never_crash(
         x, _ = dec.snapshot(time.monotonic())
         # Torque from the last good frame; speed "not available" (or stale by now): never a made-up number.
         assert math.isnan(x[I["engine_speed_rpm"]])
-        m = dec.message_status()["ECM_Engine1"]
+        m = dec.message_status(time.monotonic())["ECM_Engine1"]
         t_last = time.monotonic() - m["age_s"]
         assert dec.snapshot(t_last)[0][I["engine_torque_nm"]] == pytest.approx(100.0)
         raw = drain(raw_bus, raw_dec, quiet_s=0.5)

@@ -215,8 +215,8 @@ def test_replay_equals_daemon_broadcast(
     frame it sends, decoded as a display would, equals the replay's row of that tick within the output
     signals' quantisation; statuses, reasons and the restored flag exactly."""
     from estimatord.daemon import Daemon, DaemonOptions
-    from estimatord.io.codec import OutputDecoder
     from estimatord.io.notify import SystemdNotifier
+    from estimatord.io.output_decoder import OutputDecoder
 
     opts = DaemonOptions(
         bus_factory=lambda _f: can.Bus(interface="virtual", channel="replay-eq"),

@@ -84,7 +84,7 @@ def test_traffic_logs_read_back_with_the_right_ids_and_counts(drive: tuple[SimRe
 @needs_config
 def test_traffic_decoded_by_the_can_edge_gives_the_signals_table(drive: tuple[SimResult, Path]) -> None:
     """The CAN edge's own decoder, fed the candump log, sees at every tick what signals.csv says."""
-    from estimatord.io.codec import InputDecoder
+    from estimatord.io.rx import InputDecoder
 
     r, d = drive
     assert CONFIG is not None

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from estimatord.config import Config, load_config
-from estimatord.io.codec import InputDecoder
+from estimatord.io.rx import InputDecoder
 from estimatord.sim.player import play_signals_table, signals_to_frames
 from estimatord.vocab.types import INPUT_INDEX
 
@@ -73,7 +73,7 @@ def test_play_signals_table_onto_virtual_bus(config: Config, tmp_path: Path) -> 
         rx.shutdown()
     assert rc == 0
     dec = InputDecoder(config)
-    assert all(dec.decode(m) for m in got)
+    assert all(dec.decode(m, now=m.timestamp) for m in got)
     n_msgs = len({m.arbitration_id for m in got})
     assert n_msgs == len(config.input_messages())
     # Every input message at its cycle time over the 3 s (the 10 ms wheel-speed frame ~300 times).

@@ -1,4 +1,5 @@
-"""Synthetic CAN traffic for the tools' tests: a physically consistent drive, encoded with the DBC.
+"""Synthetic CAN traffic for the tools' tests: a physically consistent drive, encoded with the DBC; and
+damaged frames (a chosen alive counter, a broken checksum) made from good ones.
 
 Independent of the plant simulator on purpose (the replay/display tests check plumbing, not the plant): the
 speed follows a smooth excitation, the engine torque is eq. 1 solved for the drive force at the true mass and
@@ -13,8 +14,9 @@ import math
 import can
 import numpy as np
 
-from estimatord.config import Config
-from estimatord.io.codec import InputPacker
+from estimatord.config import Config, MessageSpec
+from estimatord.io.message_layout import checksum_for
+from estimatord.io.tx import InputPacker
 from estimatord.vocab.types import INPUT_INDEX, N_INPUTS, G
 
 T0 = 1_700_000_000.0  # log time base (like candump's wall-clock stamps)
@@ -112,3 +114,55 @@ def frames_from_signals(
             out.append(msg)
     out.sort(key=lambda m: m.timestamp)
     return out
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Damaged frames: the packers only make good ones, so the tests damage the packed bytes themselves.
+# ---------------------------------------------------------------------------------------------------------
+
+
+def _spec_of(config: Config, msg: can.Message) -> MessageSpec:
+    return next(
+        s
+        for s in config.messages.values()
+        if s.frame_id == msg.arbitration_id and s.is_extended == bool(msg.is_extended_id)
+    )
+
+
+def with_counter(config: Config, msg: can.Message, counter: int) -> can.Message:
+    """``msg`` with its alive counter set to ``counter`` and its checksum recomputed: a sender whose counter
+    is wherever the test wants it (frozen, jumping, wrapping), every frame otherwise good."""
+    spec = _spec_of(config, msg)
+    assert spec.counter is not None, f"{spec.name} has no alive counter"
+    db_msg = config.database.get_message_by_name(spec.name)
+    raw = dict(db_msg.decode(bytes(msg.data), decode_choices=False, scaling=False, decode_containers=False))
+    raw[spec.counter.signal] = counter
+    checksum = checksum_for(spec, db_msg)
+    if checksum is not None and spec.checksum is not None:
+        raw[spec.checksum.signal] = 0
+        if checksum.covers:
+            raw[spec.checksum.signal] = checksum.compute_signals(raw)
+    data = bytearray(db_msg.encode(raw, scaling=False, padding=False, strict=False))
+    if checksum is not None and not checksum.covers:
+        checksum.apply(data)
+    return can.Message(
+        arbitration_id=msg.arbitration_id,
+        is_extended_id=msg.is_extended_id,
+        data=bytes(data),
+        timestamp=msg.timestamp,
+    )
+
+
+def with_bad_checksum(config: Config, msg: can.Message) -> can.Message:
+    """``msg`` with its checksum byte flipped (XOR 0x5A): a frame corrupted on the way."""
+    spec = _spec_of(config, msg)
+    checksum = checksum_for(spec, config.database.get_message_by_name(spec.name))
+    assert checksum is not None, f"{spec.name} has no checksum"
+    data = bytearray(msg.data)
+    data[0 if checksum.scheme.startswith("e2e") else checksum.byte_index] ^= 0x5A
+    return can.Message(
+        arbitration_id=msg.arbitration_id,
+        is_extended_id=msg.is_extended_id,
+        data=bytes(data),
+        timestamp=msg.timestamp,
+    )

@@ -176,8 +176,8 @@ async def run_demo(args: argparse.Namespace, out: TextIO = sys.stdout) -> int:
 
     from estimatord.config import load_config
     from estimatord.daemon import Daemon, DaemonOptions
-    from estimatord.io.codec import OutputDecoder
     from estimatord.io.notify import SystemdNotifier
+    from estimatord.io.output_decoder import OutputDecoder
     from estimatord.io.player import PlayerProgress, play_frames
     from estimatord.logging_setup import configure_logging, get_logger
 

@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
 
     from estimatord.config import ConfigError, load_config
     from estimatord.display import run_display
-    from estimatord.io.codec import OutputDecoder
+    from estimatord.io.output_decoder import OutputDecoder
 
     try:
         config = load_config(args.config)

@@ -1,6 +1,6 @@
 """Play a table of physical input signals onto a CAN bus as the vehicle's ECUs would, in (scaled) real time.
 
-The frames come from :class:`~estimatord.io.codec.InputPacker` (each message at its cycle time, counters and
+The frames come from :class:`~estimatord.io.tx.InputPacker` (each message at its cycle time, counters and
 checksums filled), so the daemon on the other end sees what it would see in the car. Used by ``estimatord
 demo`` and the daemon's tests on vcan. ``corrupt`` lets a test damage chosen frames (bad checksums).
 """
@@ -15,7 +15,7 @@ import can
 import numpy as np
 
 from estimatord.config import Config
-from estimatord.io.codec import InputPacker
+from estimatord.io.tx import InputPacker
 
 
 @dataclass

@@ -1,7 +1,7 @@
 """``estimatord simulate ... --bus``: play a simulated drive onto a CAN bus, for HIL and for a remote daemon.
 
 Three sources, all encoded with the configured DBC through the CAN edge's
-:class:`~estimatord.io.codec.InputPacker` (alive counters, E2E checksums, "not available" values for
+:class:`~estimatord.io.tx.InputPacker` (alive counters, E2E checksums, "not available" values for
 channels the source does not have):
 
 - a named scenario (``estimatord simulate urban --bus --channel vcan0``), or a user's speed trace on a
@@ -129,7 +129,7 @@ def signals_to_frames(config: Any, t: np.ndarray, x: np.ndarray) -> Iterable[can
     """Frames for a physical signals table: resampled to :data:`PLAY_RATE_HZ`, each message at its cycle
     time, timestamps in seconds from the table's first row."""
     from estimatord.core.resample import resample
-    from estimatord.io.codec import InputPacker
+    from estimatord.io.tx import InputPacker
 
     tg, xg = resample(t, x, PLAY_RATE_HZ)
     packer = InputPacker(config)

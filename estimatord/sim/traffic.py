@@ -5,7 +5,7 @@ delay (jitter) and, now and then, a frame lost on the way. A frame carries the E
 simulation sample at or before its transmit time. The signals table (``signals.csv``, what
 ``estimatord replay --signals`` reads) is the sample-and-hold of the frames that arrived: at each tick, every
 channel shows the value of its message's latest received frame (NaN before the first). The traffic logs are
-the same frames, encoded with the reference DBC by the CAN edge's :class:`~estimatord.io.codec.InputPacker`
+the same frames, encoded with the reference DBC by the CAN edge's :class:`~estimatord.io.tx.InputPacker`
 (counters and checksums filled in; a lost frame still advances its sender's counter).
 """
 
@@ -123,7 +123,7 @@ def sample_and_hold(values: np.ndarray, schedules: list[FrameSchedule], dt: floa
 def iter_frames(values: np.ndarray, schedules: list[FrameSchedule], dt: float,
                 config: Config) -> Iterator[can.Message]:
     """The traffic in time order, encoded through the CAN edge's InputPacker (counters, checksums)."""
-    from estimatord.io.codec import InputPacker
+    from estimatord.io.tx import InputPacker
 
     packer = InputPacker(config)
     known = set(packer.messages)

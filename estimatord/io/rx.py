@@ -1,0 +1,184 @@
+"""The receiving side: the configured input frames -> the latest physical inputs, with ages and validity.
+
+Frames are supervised as a whole by :class:`~estimatord.io.frame_supervisor.FrameSupervisor` (length,
+checksum, alive counter; with :attr:`InputDecoder.can_filters` the kernel drops unconfigured IDs before they
+reach the process). Within an accepted frame each mapped signal is checked on its own: "not available" raw
+values, a rejected quality signal, an enum value the mapping does not list and a value outside the DBC's or
+the configuration's range each make that one input NaN, counted. Every accepted input is stamped with the
+caller's monotonic arrival time; :meth:`InputDecoder.snapshot` turns an input whose message is older than its
+timeout (k × cycle time) into NaN. Nothing in ``decode`` raises.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import can
+import cantools
+import numpy as np
+
+from estimatord.config import Config, InputMapping, signal_range
+from estimatord.io.frame_supervisor import FrameSupervisor
+from estimatord.vocab.types import N_INPUTS
+
+
+@dataclass(frozen=True)
+class _SignalReader:
+    """Precomputed conversion of one mapped signal to one input (raw -> SI, with its checks)."""
+
+    index: int
+    signal: str
+    dbc_scale: float
+    dbc_offset: float
+    na: frozenset[int]
+    dbc_range: tuple[float, float] | None
+    quality_signal: str | None
+    quality_accept: frozenset[int]
+    enum_map: Mapping[int, float] | None
+    invert: bool
+    scale: float
+    offset: float
+    si_min: float
+    si_max: float
+
+
+def _range_tolerance(lo: float, hi: float, step: float) -> float:
+    # DBC ranges are written in rounded decimals; half a raw step of slack keeps exact limits inside.
+    return max(abs(step) * 0.5, 1e-9 * max(abs(lo), abs(hi), 1.0))
+
+
+def _make_reader(m: InputMapping, sig: cantools.database.can.Signal) -> _SignalReader:
+    rng = signal_range(sig)
+    if rng is not None:
+        tol = _range_tolerance(rng[0], rng[1], float(sig.scale))
+        rng = (rng[0] - tol, rng[1] + tol)
+    return _SignalReader(
+        index=m.index,
+        signal=sig.name,
+        dbc_scale=float(sig.scale),
+        dbc_offset=float(sig.offset),
+        na=frozenset(m.not_available),
+        dbc_range=rng,
+        quality_signal=m.quality.signal if m.quality else None,
+        quality_accept=frozenset(m.quality.accept) if m.quality else frozenset(),
+        enum_map=m.map,
+        invert=m.invert,
+        scale=m.scale,
+        offset=m.offset,
+        si_min=-math.inf if m.min is None else m.min,
+        si_max=math.inf if m.max is None else m.max,
+    )
+
+
+class InputDecoder:
+    """Decodes the configured input frames into the latest physical inputs, with ages and validity.
+
+    ``decode`` never raises; ``counters`` (kind -> count) and ``message_counters`` (message -> kind -> count)
+    say what was dropped or flagged. ``snapshot(now)`` gives ``(inputs, ages)``: inputs is NaN where an input
+    is not mapped, never received, invalid in its last frame, or older than its message's timeout.
+    """
+
+    def __init__(self, config: Config) -> None:
+        self.config = config
+        names = [m.name for m in config.input_messages()]
+        self._sup = FrameSupervisor(config, names)
+        self.counters = self._sup.counters
+        self.available = config.available
+        self._readers: dict[str, tuple[_SignalReader, ...]] = {}
+        self._values = np.full(N_INPUTS, np.nan)
+        self._stamps = np.full(N_INPUTS, -np.inf)
+        self._timeouts = np.full(N_INPUTS, np.inf)
+        by_msg: dict[str, list[_SignalReader]] = {n: [] for n in names}
+        for m in config.inputs.values():
+            db_msg = config.database.get_message_by_name(m.message)
+            by_msg[m.message].append(_make_reader(m, db_msg.get_signal_by_name(m.signal)))
+            self._timeouts[m.index] = config.messages[m.message].timeout_s
+        for name, readers in by_msg.items():
+            self._readers[name] = tuple(readers)
+
+    @property
+    def message_counters(self) -> dict[str, dict[str, int]]:
+        return {name: st.counters for name, st in self._sup.by_name.items()}
+
+    @property
+    def can_filters(self) -> list[dict[str, Any]]:
+        """python-can filters (kernel-side on socketcan) passing exactly the configured input IDs."""
+        return [
+            {
+                "can_id": st.spec.frame_id,
+                "can_mask": 0x1FFFFFFF if st.spec.is_extended else 0x7FF,
+                "extended": st.spec.is_extended,
+            }
+            for st in self._sup.by_name.values()
+        ]
+
+    def decode(self, msg: can.Message, now: float) -> bool:
+        """Take one received frame (``now``: its monotonic arrival time). True if it was accepted."""
+        try:
+            got = self._sup.accept(msg, now)
+            if got is None:
+                return False
+            st, raw = got
+            values, stamps = self._values, self._stamps
+            counters, mc = self.counters, st.counters
+            for r in self._readers[st.spec.name]:
+                if r.signal not in raw:
+                    continue  # a multiplexed signal that this frame's multiplexer value does not carry
+                v, bad = self._convert(r, raw)
+                if bad is not None:
+                    counters[bad] += 1
+                    mc[bad] += 1
+                values[r.index] = v
+                stamps[r.index] = now
+            return True
+        except Exception:  # belt and braces: a bug here must cost one frame, not the daemon
+            self.counters["decode_error"] += 1
+            return False
+
+    @staticmethod
+    def _convert(r: _SignalReader, raw: Mapping[str, Any]) -> tuple[float, str | None]:
+        x = raw[r.signal]
+        if r.na and x in r.na:
+            return math.nan, "not_available"
+        if r.quality_signal is not None and raw.get(r.quality_signal) not in r.quality_accept:
+            return math.nan, "quality"
+        if r.enum_map is not None:
+            mapped = r.enum_map.get(int(x))
+            if mapped is None:
+                return math.nan, "unmapped_value"
+            v = float(mapped)
+        else:
+            phys = x * r.dbc_scale + r.dbc_offset
+            if r.dbc_range is not None and not r.dbc_range[0] <= phys <= r.dbc_range[1]:
+                return math.nan, "out_of_range"
+            v = phys * r.scale + r.offset
+        if r.invert:
+            v = 1.0 - v
+        if not r.si_min <= v <= r.si_max or not math.isfinite(v):
+            return math.nan, "out_of_range"
+        return v, None
+
+    def snapshot(self, now_monotonic: float) -> tuple[np.ndarray, np.ndarray]:
+        """(inputs, ages): latest valid inputs (NaN: invalid, stale, not mapped), ages in s (inf: never)."""
+        ages = now_monotonic - self._stamps
+        inputs = np.where(ages <= self._timeouts, self._values, np.nan)
+        return inputs, ages
+
+    def stale_messages(self, now_monotonic: float) -> list[str]:
+        """Input messages not received within their timeout (never received counts as stale)."""
+        return [n for n, st in self._sup.by_name.items() if now_monotonic - st.last_rx > st.spec.timeout_s]
+
+    def message_status(self, now_monotonic: float) -> dict[str, dict[str, Any]]:
+        """Per message: age of the last accepted frame, whether it is fresh, the leaky counter-error count."""
+        return {
+            n: {
+                "age_s": now_monotonic - st.last_rx,
+                "fresh": now_monotonic - st.last_rx <= st.spec.timeout_s,
+                "counter_fail": st.counter_fail,
+                "frame_timestamp": st.last_frame_ts,
+            }
+            for n, st in self._sup.by_name.items()
+        }

@@ -1,0 +1,306 @@
+"""The sending side: values -> frames with alive counter and checksum, as opendbc's packer does.
+
+:class:`OutputPacker` packs estimatord's output frames: it fills the alive counter and the checksum itself,
+clamps each value into its signal's range, and cannot put a NaN on the bus: a non-finite value goes out as the
+signal's "not available" raw value, and the frame's status as INVALID (or FAULT). :class:`InputPacker` is the
+same for the input frames (simulator, player, HIL tools): physical SI inputs -> frames at each message's cycle
+time, with the configuration's unit conversions applied in reverse. Every frame is stamped with the time the
+caller passes (its own clock: the daemon's loop time, the simulator's drive time).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import can
+import cantools
+import numpy as np
+
+from estimatord.config import OUTPUT_FRAMES, Config, InputMapping, not_available_raws, signal_range
+from estimatord.io.message_layout import checksum_for, raw_limits
+from estimatord.vocab.types import DaemonState, EstimateStatus
+
+
+class _TxMessage:
+    """Encoder of one message: raw values, counter, checksum, clamping."""
+
+    def __init__(self, config: Config, name: str) -> None:
+        self.spec = config.messages[name]
+        self.db_msg: cantools.database.can.Message = config.database.get_message_by_name(name)
+        self.checksum = checksum_for(self.spec, self.db_msg)
+        self.checksum_signal = self.spec.checksum.signal if self.spec.checksum else None
+        self.counter_signal = self.spec.counter.signal if self.spec.counter else None
+        self.counter_mod = self.spec.counter.max + 1 if self.spec.counter else 0
+        self.counter = 0
+        self.signals = {s.name: s for s in self.db_msg.signals}
+        self.na: dict[str, int | None] = {}
+        self.raw_range: dict[str, tuple[int, int]] = {}
+        self.defaults: dict[str, int] = {}
+        for s in self.db_msg.signals:
+            nas = not_available_raws(s)
+            self.na[s.name] = nas[0] if nas else None
+            lo, hi = raw_limits(s)
+            rng = signal_range(s)
+            if rng is not None and not s.is_float:
+                # The raw range whose physical values lie in the DBC range (scale may be negative).
+                a = (rng[0] - s.offset) / s.scale
+                b = (rng[1] - s.offset) / s.scale
+                lo = max(lo, math.ceil(min(a, b) - 1e-9))
+                hi = min(hi, math.floor(max(a, b) + 1e-9))
+            self.raw_range[s.name] = (lo, hi)
+            initial = s.raw_initial if s.raw_initial is not None else None
+            self.defaults[s.name] = int(initial) if initial is not None else (nas[0] if nas else 0)
+
+    def raw_of(self, name: str, phys: float) -> int | None:
+        """Physical DBC value -> raw integer, clamped into the signal's range; None for a non-finite value."""
+        if not math.isfinite(phys):
+            return None
+        s = self.signals[name]
+        raw = round((phys - s.offset) / s.scale)
+        lo, hi = self.raw_range[name]
+        return min(max(raw, lo), hi)
+
+    def encode(self, raw: Mapping[str, int], timestamp: float) -> can.Message:
+        """One frame of ``raw`` values (the rest at their defaults), the next alive counter, checksummed."""
+        values = dict(self.defaults)
+        values.update(raw)
+        if self.counter_signal is not None:
+            values[self.counter_signal] = self.counter
+            self.counter = (self.counter + 1) % self.counter_mod
+        if self.checksum_signal is not None:
+            values[self.checksum_signal] = 0  # computed over the encoded bytes below
+        if self.checksum is not None and self.checksum.covers and self.checksum_signal is not None:
+            values[self.checksum_signal] = self.checksum.compute_signals(values)
+        data = bytearray(self.db_msg.encode(values, scaling=False, padding=False, strict=False))
+        if self.checksum is not None and not self.checksum.covers:
+            self.checksum.apply(data)
+        return can.Message(
+            arbitration_id=self.spec.frame_id,
+            is_extended_id=self.spec.is_extended,
+            data=bytes(data),
+            timestamp=timestamp,
+        )
+
+
+class InputPacker:
+    """Physical SI inputs -> the configured input frames, at each message's cycle time (simulator, HIL).
+
+    The configuration's conversions are applied in reverse (``DBC = (SI - offset) / scale``, enum maps
+    inverted, flags un-inverted); values are clamped into the DBC ranges; a NaN input goes out as its signal's
+    "not available" raw value, or, where the signal has none but a quality signal is mapped, with the quality
+    signal set to a rejected value. Where a signal has neither (a 1-bit flag), the DBC cannot carry "no
+    value" and the signal's initial (or 0) raw value goes out. Counters and checksums are filled in.
+    """
+
+    def __init__(self, config: Config) -> None:
+        self.config = config
+        self._tx: dict[str, _TxMessage] = {}
+        self._mappings: dict[str, list[InputMapping]] = {}
+        for m in config.inputs.values():
+            if m.message not in self._tx:
+                self._tx[m.message] = _TxMessage(config, m.message)
+                self._mappings[m.message] = []
+            self._mappings[m.message].append(m)
+        self._next_due: dict[str, float | None] = dict.fromkeys(self._tx)
+
+    @property
+    def messages(self) -> list[str]:
+        return list(self._tx)
+
+    def reset(self) -> None:
+        self._next_due = dict.fromkeys(self._tx)
+        for tx in self._tx.values():
+            tx.counter = 0
+
+    def frames_due(self, t: float, inputs: np.ndarray) -> list[can.Message]:
+        """Frames whose cycle has come at time ``t`` (s, any monotonic clock), encoded from ``inputs``."""
+        out: list[can.Message] = []
+        for name, tx in self._tx.items():
+            due = self._next_due[name]
+            cycle = tx.spec.cycle_time_s
+            if due is None or t >= due - 1e-9:
+                out.append(self.encode(name, inputs, t))
+                # Keep the phase on a fixed grid; after a long gap restart from t instead of bursting.
+                nxt = (t if due is None else due) + cycle
+                self._next_due[name] = nxt if nxt > t else t + cycle
+        return out
+
+    def raw_values(self, name: str, inputs: np.ndarray) -> dict[str, int]:
+        """Raw signal values of message ``name`` for the SI ``inputs`` (counter/checksum not yet filled)."""
+        tx = self._tx[name]
+        raw: dict[str, int] = {}
+        for m in self._mappings[name]:
+            si = float(inputs[m.index])
+            r: int | None = None
+            if math.isfinite(si):
+                if m.map is not None:
+                    target = (1.0 - si) if m.invert else si
+                    # Nearest mapped value; among equals, the lowest raw (e.g. 0 for "neutral" over "park").
+                    r = min(m.map, key=lambda k: (abs(m.map[k] - target), k))  # type: ignore[index]
+                else:
+                    v = (1.0 - si) if m.invert else si
+                    r = tx.raw_of(m.signal, (v - m.offset) / m.scale)
+            if r is None or r in m.not_available:
+                na = m.not_available[0] if m.not_available else tx.na[m.signal]
+                raw[m.signal] = na if na is not None else tx.defaults[m.signal]
+                if m.quality is not None:
+                    raw[m.quality.signal] = self._rejected(tx, m.quality.signal, m.quality.accept)
+            else:
+                raw[m.signal] = r
+                if m.quality is not None and m.quality.signal not in raw:
+                    raw[m.quality.signal] = m.quality.accept[0]
+        return raw
+
+    @staticmethod
+    def _rejected(tx: _TxMessage, signal: str, accept: Sequence[int]) -> int:
+        lo, hi = raw_limits(tx.signals[signal])
+        na = tx.na[signal]
+        if na is not None and na not in accept:
+            return na
+        return next(v for v in range(hi, lo - 1, -1) if v not in accept)
+
+    def encode(self, name: str, inputs: np.ndarray, t: float) -> can.Message:
+        """One frame of message ``name`` at time ``t``, encoded from ``inputs``."""
+        return self._tx[name].encode(self.raw_values(name, inputs), t)
+
+
+def _cond_log10(cond: float, lo: float, hi: float) -> float:
+    """Condition number -> log10, clamped to the signal's range (a singular M is +inf: the top of it)."""
+    if math.isnan(cond):
+        return math.nan
+    if cond <= 1.0:
+        return max(0.0, lo)
+    return min(max(math.log10(cond) if math.isfinite(cond) else hi, lo), hi)
+
+
+class OutputPacker:
+    """estimatord's estimates -> output frames with counter and checksum; never a NaN on the bus unmarked.
+
+    Every ``pack_*`` returns one ``can.Message`` (or None when that output is disabled in the configuration).
+    A non-finite value or spread goes out as the signal's "not available" raw value and forces the status to
+    INVALID (FAULT stays FAULT). ``t`` is the frame's timestamp, on the caller's clock.
+    """
+
+    def __init__(self, config: Config) -> None:
+        self.config = config
+        self._tx: dict[str, _TxMessage] = {}
+        self._signals: dict[str, Mapping[str, str]] = {}
+        for role, frame in config.outputs.items():
+            self._tx[role] = _TxMessage(config, frame.message)
+            self._signals[role] = frame.signals
+
+    @property
+    def roles(self) -> list[str]:
+        return list(self._tx)
+
+    def cycle_time_s(self, role: str) -> float:
+        return self.config.outputs[role].cycle_time_s
+
+    def _put(self, tx: _TxMessage, raw: dict[str, int], signal: str, phys: float) -> bool:
+        r = tx.raw_of(signal, phys)
+        if r is None:
+            na = tx.na[signal]
+            raw[signal] = na if na is not None else tx.defaults[signal]
+            return False
+        raw[signal] = r
+        return True
+
+    def _estimate(
+        self,
+        role: str,
+        value: float,
+        std: float,
+        status: int,
+        extra: Mapping[str, int],
+        t: float,
+    ) -> can.Message | None:
+        tx = self._tx.get(role)
+        if tx is None:
+            return None
+        sig = self._signals[role]
+        raw: dict[str, int] = {}
+        ok = self._put(tx, raw, sig["value"], value)
+        ok &= self._put(tx, raw, sig["std"], std)
+        try:
+            st = EstimateStatus(int(status))
+        except (ValueError, OverflowError):
+            st = EstimateStatus.FAULT  # an unknown or non-finite status is itself a fault
+        if st is not EstimateStatus.FAULT and not ok:
+            st = EstimateStatus.INVALID
+        raw[sig["status"]] = int(st)
+        raw.update(extra)
+        return tx.encode(raw, t)
+
+    def pack_mass(
+        self,
+        mass_kg: float,
+        std_kg: float,
+        status: int,
+        restored: bool = False,
+        *,
+        t: float,
+    ) -> can.Message | None:
+        extra = {self._signals["mass"]["restored"]: int(bool(restored))} if "mass" in self._signals else {}
+        return self._estimate("mass", float(mass_kg), float(std_kg), status, extra, t)
+
+    def pack_gradient(
+        self, gradient_pct: float, std_pct: float, status: int, *, t: float
+    ) -> can.Message | None:
+        return self._estimate("gradient", float(gradient_pct), float(std_pct), status, {}, t)
+
+    def pack_status(
+        self,
+        reasons: int,
+        cond: float,
+        daemon_state: int,
+        input_timeout: bool = False,
+        frame_errors: bool = False,
+        overrun: bool = False,
+        state_restore_failed: bool = False,
+        overrun_count: int = 0,
+        *,
+        t: float,
+    ) -> can.Message | None:
+        """Status frame; ``cond`` is the regressor condition number (sent as its log10, clamped)."""
+        tx = self._tx.get("status")
+        if tx is None:
+            return None
+        sig = self._signals["status"]
+        raw: dict[str, int] = {}
+        lo_r, hi_r = tx.raw_range[sig["reasons"]]
+        reasons_i = int(reasons) if isinstance(reasons, int) or math.isfinite(reasons) else hi_r
+        raw[sig["reasons"]] = min(max(reasons_i, lo_r), hi_r)
+        cs = tx.signals[sig["cond_log10"]]
+        rng = signal_range(cs) or (0.0, 12.5)
+        self._put(tx, raw, sig["cond_log10"], _cond_log10(float(cond), rng[0], rng[1]))
+        try:
+            state = DaemonState(int(daemon_state))
+        except (ValueError, OverflowError):
+            state = DaemonState.DEGRADED
+        raw[sig["daemon_state"]] = int(state)
+        raw[sig["input_timeout"]] = int(bool(input_timeout))
+        raw[sig["frame_errors"]] = int(bool(frame_errors))
+        raw[sig["overrun"]] = int(bool(overrun))
+        raw[sig["state_restore_failed"]] = int(bool(state_restore_failed))
+        lo_o, hi_o = tx.raw_range[sig["overrun_count"]]
+        raw[sig["overrun_count"]] = min(max(int(overrun_count), lo_o), hi_o)  # saturating
+        return tx.encode(raw, t)
+
+    def pack(self, role: str, values: Mapping[str, Any], t: float) -> can.Message | None:
+        """Generic form: ``pack("mass", {"value":..., "std":..., "status":..., "restored":...})`` etc."""
+        if role == "mass":
+            return self.pack_mass(
+                values["value"],
+                values["std"],
+                values["status"],
+                bool(values.get("restored", False)),
+                t=t,
+            )
+        if role == "gradient":
+            return self.pack_gradient(values["value"], values["std"], values["status"], t=t)
+        if role == "status":
+            kw = {k: values[k] for k in OUTPUT_FRAMES["status"] if k in values and k not in ("cond_log10",)}
+            return self.pack_status(cond=values.get("cond", math.nan), t=t, **kw)
+        raise KeyError(f"unknown output frame {role!r}; one of {', '.join(OUTPUT_FRAMES)}")

@@ -30,6 +30,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, Final, TextIO
 
 import can
@@ -214,6 +215,93 @@ def _clean(x: Any) -> Any:
     return x
 
 
+@dataclass(frozen=True)
+class _View:
+    """Where the receive loop writes and how: ``json`` lines, a ``tty`` screen, or plain text screens."""
+
+    stream: TextIO
+    mode: str
+    channel: str
+    start: float  # the loop's start on its clock: the JSON lines' "t" counts from here
+    tty: bool
+
+    @property
+    def plain(self) -> bool:
+        """Screens into a pipe or a journal (not a terminal)."""
+        return self.mode == "screen" and not self.tty
+
+    def t(self, now: float) -> float:
+        return round(now - self.start, 4)
+
+    def frame_event(
+        self, decoder: OutputDecoder, msg: can.Message, role: str | None, kinds: list[str], now: float
+    ) -> None:
+        """One JSON line for a received frame: its values if accepted, why not if rejected."""
+        if role is not None:
+            vals = decoder.latest(role, now) or {}
+            rec = {
+                "event": "frame",
+                "t": self.t(now),
+                "role": role,
+                "id": msg.arbitration_id,
+                "data": bytes(msg.data).hex(),
+                "values": vals,
+            }
+            self.stream.write(json.dumps(_clean(rec)) + "\n")
+        elif kinds:
+            rejected = {"event": "rejected", "t": self.t(now), "id": msg.arbitration_id, "kinds": kinds}
+            self.stream.write(json.dumps(rejected) + "\n")
+
+    def state(self, decoder: OutputDecoder, now: float) -> None:
+        """Show the display state at ``now``."""
+        state = display_state(decoder, now)
+        if self.mode == "json":
+            state["t"] = self.t(now)
+            self.stream.write(json.dumps(_clean(state), default=_json_default) + "\n")
+        elif self.tty:
+            self.stream.write("\x1b[H\x1b[2J" + render_text(state, self.channel) + "\n")
+        else:
+            self.stream.write(render_text(state, self.channel) + "\n\n")
+        self.stream.flush()
+
+    def once(self, decoder: OutputDecoder, now: float) -> None:
+        """The one JSON state of ``--once`` (no "t")."""
+        state = display_state(decoder, now)
+        self.stream.write(json.dumps(_clean(state), default=_json_default) + "\n")
+        self.stream.flush()
+
+
+def _receive_frame(decoder: OutputDecoder, msg: can.Message, now: float) -> tuple[str | None, list[str]]:
+    """Decode one frame: the role it updated (None: dropped or not an output), the reject kinds it added."""
+    before = {k: decoder.counters.get(k, 0) for k in REJECT_KINDS}
+    role = decoder.decode(msg, now=now)
+    if role is not None:
+        return role, []
+    return None, [k for k in REJECT_KINDS if decoder.counters.get(k, 0) > before[k]]
+
+
+def _next_show(next_show: float, now: float, interval_s: float, plain: bool) -> float:
+    """The next refresh after one at ``now``: on the interval's grid, restarted after a stall."""
+    nxt = next_show + interval_s
+    if nxt < now:
+        nxt = now + interval_s
+    # Not a terminal (a pipe, a journal): a screen a second is plenty.
+    return max(nxt, now + 1.0) if plain else nxt
+
+
+def _on_stop_signals(stop: list[bool]) -> dict[signal.Signals, Any]:
+    """SIGINT/SIGTERM set ``stop[0]``; returns the previous handlers, to put back."""
+
+    def _stop(_sig: int, _frm: Any) -> None:
+        stop[0] = True
+
+    old = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(ValueError):  # not the main thread (tests): no handlers
+            old[sig] = signal.signal(sig, _stop)
+    return old
+
+
 def run_display(
     bus: can.BusABC,
     decoder: OutputDecoder,
@@ -238,77 +326,32 @@ def run_display(
     """
     stream = out if out is not None else sys.stdout
     stop = [False]
-
-    def _stop(_sig: int, _frm: Any) -> None:
-        stop[0] = True
-
-    old = {}
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        with contextlib.suppress(ValueError):  # not the main thread (tests): no handlers
-            old[sig] = signal.signal(sig, _stop)
-    start = clock()
-    next_show = start
-    deadline = None if duration_s is None else start + duration_s
+    old = _on_stop_signals(stop)
     tty = mode == "screen" and bool(getattr(stream, "isatty", lambda: False)())
+    view = _View(stream, mode, channel, start=clock(), tty=tty)
+    next_show = view.start
+    deadline = None if duration_s is None else view.start + duration_s
     roles = [r for r, f in decoder.config.outputs.items() if f.enabled]
     try:
         while not stop[0]:
             now = clock()
             if deadline is not None and now >= deadline:
                 break
-            timeout = max(0.0, min(next_show - now, 0.05))
-            msg = bus.recv(timeout=timeout)
+            msg = bus.recv(timeout=max(0.0, min(next_show - now, 0.05)))
             now = clock()
             if msg is not None:
-                before = {k: decoder.counters.get(k, 0) for k in REJECT_KINDS}
-                role = decoder.decode(msg, now=now)
+                role, kinds = _receive_frame(decoder, msg, now)
                 if frames and mode == "json":
-                    if role is not None:
-                        vals = decoder.latest(role, now) or {}
-                        rec = {
-                            "event": "frame",
-                            "t": round(now - start, 4),
-                            "role": role,
-                            "id": msg.arbitration_id,
-                            "data": bytes(msg.data).hex(),
-                            "values": vals,
-                        }
-                        stream.write(json.dumps(_clean(rec)) + "\n")
-                    else:
-                        kinds = [k for k in REJECT_KINDS if decoder.counters.get(k, 0) > before[k]]
-                        if kinds:
-                            rec = {
-                                "event": "rejected",
-                                "t": round(now - start, 4),
-                                "id": msg.arbitration_id,
-                                "kinds": kinds,
-                            }
-                            stream.write(json.dumps(rec) + "\n")
+                    view.frame_event(decoder, msg, role, kinds, now)
             if mode == "once":
                 got_all = all(decoder.latest(r, now) is not None for r in roles)
-                if got_all or now - start >= wait_s:
-                    state = display_state(decoder, now)
-                    stream.write(json.dumps(_clean(state), default=_json_default) + "\n")
-                    stream.flush()
+                if got_all or now - view.start >= wait_s:
+                    view.once(decoder, now)
                     return 0 if got_all else 1
                 continue
             if now >= next_show:
-                next_show += interval_s
-                if next_show < now:
-                    next_show = now + interval_s
-                state = display_state(decoder, now)
-                if mode == "json":
-                    state["t"] = round(now - start, 4)
-                    stream.write(json.dumps(_clean(state), default=_json_default) + "\n")
-                    stream.flush()
-                elif tty:
-                    stream.write("\x1b[H\x1b[2J" + render_text(state, channel) + "\n")
-                    stream.flush()
-                else:
-                    # Not a terminal (a pipe, a journal): a screen a second is plenty.
-                    next_show = max(next_show, now + 1.0)
-                    stream.write(render_text(state, channel) + "\n\n")
-                    stream.flush()
+                next_show = _next_show(next_show, now, interval_s, view.plain)
+                view.state(decoder, now)
     finally:
         for sig, h in old.items():
             signal.signal(sig, h)

@@ -16,6 +16,7 @@ from typing import Any
 import can
 
 from estimatord.config import Config
+from estimatord.io.tx import OutputPacker
 from estimatord.vocab.estimate import Estimate
 from estimatord.vocab.types import DaemonState
 
@@ -36,7 +37,7 @@ class Broadcaster:
     def __init__(
         self,
         config: Config,
-        packer: Any,
+        packer: OutputPacker,
         send: Callable[[can.Message], bool],
         on_fault: Callable[..., object],
         time_scale: float = 1.0,
@@ -92,6 +93,7 @@ class Broadcaster:
                         "status": int(est.mass_status),
                         "restored": int(est.restored),
                     },
+                    now,
                 )
                 return msg
             if role == "gradient":
@@ -102,14 +104,18 @@ class Broadcaster:
                         "std": est.gradient_std_pct,
                         "status": int(est.gradient_status),
                     },
+                    now,
                 )
+                return msg
             if role == "status":
-                return self._pack_status(est, health, probe)
+                return self._pack_status(est, health, now, probe)
         except Exception as exc:  # never let a packing bug stop the loop; never send a half-built frame
             self._on_fault(f"pack_{role}", error=repr(exc))
         return None
 
-    def _pack_status(self, est: Estimate, health: StatusHealth, probe: bool) -> can.Message | None:
+    def _pack_status(
+        self, est: Estimate, health: StatusHealth, now: float, probe: bool
+    ) -> can.Message | None:
         msg: can.Message | None = self.packer.pack(
             "status",
             {
@@ -122,6 +128,7 @@ class Broadcaster:
                 "state_restore_failed": int(health.state_restore_failed),
                 "overrun_count": min(health.overruns_total, 254),
             },
+            now,
         )
         if not probe:
             self._faults_at_status = health.frame_faults_total

@@ -62,7 +62,8 @@ class Daemon:
     def __init__(self, config: Config, options: DaemonOptions | None = None, log: Any = None) -> None:
         # Late imports: the core and codec are heavy (numba, cantools) and the CLI imports this module.
         from estimatord.core.estimator import Estimator
-        from estimatord.io.codec import InputDecoder, OutputPacker
+        from estimatord.io.rx import InputDecoder
+        from estimatord.io.tx import OutputPacker
 
         self.config = config
         self.options = options or DaemonOptions()

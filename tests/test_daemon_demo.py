@@ -37,7 +37,9 @@ def test_demo_runs_and_summarises() -> None:
     # Live lines (not a terminal here: one every 15 s of drive) with true and estimated values.
     live = [line for line in out.splitlines() if line.startswith("t ") and "mass true" in line]
     assert len(live) >= 2
-    assert "est" in live[-1] and "—" not in live[-1].split("│")[1]  # an estimate was on the bus
+    mass_part, grad_part = live[-1].split("│")[1:3]
+    assert "est" in mass_part and "—" not in mass_part  # a mass estimate was on the bus
+    assert "est" in grad_part and "—" not in grad_part  # and a gradient estimate
     assert "summary of 'motorway'" in out
     assert "ticks" in out and "frames in" in out
 

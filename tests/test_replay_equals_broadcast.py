@@ -29,8 +29,8 @@ from tools_support import frames_from_signals, synthetic_signals
 from estimatord.clock import run_virtual
 from estimatord.config import Config, load_config
 from estimatord.daemon import Daemon, DaemonOptions
-from estimatord.io.codec import OutputDecoder
 from estimatord.io.notify import SystemdNotifier
+from estimatord.io.output_decoder import OutputDecoder
 from estimatord.io.state import LearnedState, save_state
 from estimatord.logging_setup import configure_logging, get_logger
 from estimatord.pipeline import TickPipeline

@@ -244,7 +244,7 @@ class LiveDrive:
     ) -> None:
         import can
 
-        from estimatord.io.codec import OutputDecoder
+        from estimatord.io.output_decoder import OutputDecoder
         from estimatord.io.player import PlayerProgress
 
         self.config, self.drive, self.speed = config, drive, speed

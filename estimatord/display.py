@@ -35,18 +35,13 @@ from typing import Any, Final, TextIO
 
 import can
 
+from estimatord.input_faults import FRAME_FAULT_KINDS
 from estimatord.io.output_decoder import OutputDecoder
 from estimatord.vocab.types import DaemonState, EstimateStatus, Reason
 
-#: Decoder counter kinds that mean a received frame was refused (shown as a warning).
-REJECT_KINDS: Final = (
-    "wrong_dlc",
-    "bad_checksum",
-    "counter_stuck",
-    "counter_jump",
-    "counter_invalid",
-    "decode_error",
-)
+#: Decoder counter kinds that mean a received frame was refused (shown as a warning): the same kinds as the
+#: daemon's HealthFrameErrors.
+REJECT_KINDS: Final = FRAME_FAULT_KINDS
 
 _TRUSTED: Final = {EstimateStatus.CONVERGING, EstimateStatus.VALID, EstimateStatus.HELD}
 

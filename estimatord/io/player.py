@@ -60,13 +60,8 @@ async def play_signals(
             t = k * dt
             for msg in packer.frames_due(t, signals[k]):
                 if corrupt is not None and corrupt(k, msg):
-                    data = bytearray(msg.data)
-                    data[-1] ^= 0x01
-                    msg.data = data
-                if send(msg):
-                    prog.frames += 1
-                else:
-                    prog.dropped += 1
+                    _flip_last_bit(msg)
+                _count(prog, send(msg))
             k += 1
         prog.index = k
         prog.sim_t = k * dt
@@ -97,16 +92,25 @@ async def play_frames(
         while pending is not None and pending.timestamp <= sim_now:
             msg = pending
             if corrupt is not None and corrupt(msg):
-                data = bytearray(msg.data)
-                data[-1] ^= 0x01
-                msg.data = data
-            if send(msg):
-                prog.frames += 1
-            else:
-                prog.dropped += 1
+                _flip_last_bit(msg)
+            _count(prog, send(msg))
             prog.index += 1
             prog.sim_t = msg.timestamp
             pending = next(it, None)
         await asyncio.sleep(wake_s)
     prog.done = True
     return prog
+
+
+def _flip_last_bit(msg: can.Message) -> None:
+    """A transmission error after packing: the checksum no longer matches, the counter is untouched."""
+    data = bytearray(msg.data)
+    data[-1] ^= 0x01
+    msg.data = data
+
+
+def _count(prog: PlayerProgress, sent: bool) -> None:
+    if sent:
+        prog.frames += 1
+    else:
+        prog.dropped += 1

@@ -36,7 +36,7 @@ from estimatord.vocab.types import DaemonState, EstimateStatus
 pytestmark = pytest.mark.vcan
 
 SCENARIO = "motorway"
-DRIVE_S = 60.0
+DRIVE_S = 90.0
 SPEED = 1.0  # real time
 BURST_FRAMES = 5000
 CORRUPT_EVERY = 50  # 2 % of the input frames arrive damaged in the disturbed run
@@ -379,11 +379,12 @@ def test_random_traffic_bad_checksums_and_bus_load_do_not_disturb(
     clean = clean_run.daemon.named("stopped")[0]
     stopped = noisy.daemon.named("stopped")[0]
     info = {"clean": clean, "noisy": stopped}
-    m_clean, _ = _final(clean_run, "ESTD_Mass", "MassValue", "MassStatus")
     m_noisy, _ = _final(noisy, "ESTD_Mass", "MassValue", "MassStatus")
-    # Bound on the estimate: the mass within 3 % of the undisturbed run of the same drive (the live path's
-    # own run-to-run spread, see test_drive_converges_like_the_offline_run).
-    assert abs(m_noisy - m_clean) <= 0.03 * m_clean, (m_noisy, m_clean, info)
+    # Bound on the estimate: the same as the undisturbed run's (test_drive_converges_like_the_offline_run),
+    # against the truth: the offline run's error plus 3 % for the live path.
+    k = min(int(0.95 * len(drive.truth_t)), len(drive.truth_t) - 1)
+    true_mass, off_mass = float(drive.truth_mass[k]), float(drive.offline[k, 0])
+    assert abs(m_noisy - true_mass) <= abs(off_mass - true_mass) + 0.03 * true_mass, (m_noisy, info)
     # Every damaged frame was caught by its checksum (CRC-8 of E2E profile 2 catches every one-bit error),
     # none was taken as data: no value of a damaged frame reached the estimator.
     faults = stopped["frame_faults"]

@@ -65,14 +65,17 @@ def reader(cfg: Config, vcan_channel: str) -> Iterator[tuple[can.BusABC, InputDe
         bus.shutdown()
 
 
-def receive(bus: can.BusABC, dec: InputDecoder, n: int, timeout: float = RX_TIMEOUT_S) -> list[can.Message]:
-    """Receive until ``n`` frames arrived (or the deadline), decoding each with its arrival time."""
+def receive(
+    bus: can.BusABC, dec: InputDecoder, n: int, timeout: float = RX_TIMEOUT_S, stamp: float | None = None
+) -> list[can.Message]:
+    """Receive until ``n`` frames arrived (or the deadline), decoding each with its arrival time, or all
+    with ``stamp`` (a batch drained at one tick, as the daemon does)."""
     got: list[can.Message] = []
     deadline = time.monotonic() + timeout
     while len(got) < n and time.monotonic() < deadline:
         m = bus.recv(timeout=0.2)
         if m is not None:
-            dec.decode(m, now=time.monotonic())
+            dec.decode(m, now=time.monotonic() if stamp is None else stamp)
             got.append(m)
     return got
 
@@ -151,10 +154,13 @@ def test_cansend_frames_decoded(
     bus, dec = reader
     for name, phys in PHYS.items():
         cansend(vcan_channel, cfg.messages[name].frame_id, cantools_frame(cfg, name, phys, counter=7))
-    got = receive(bus, dec, len(PHYS))
+    # One stamp for the batch and the snapshot at that time: the values, not the 30 ms timeouts, are what
+    # this test is about (a loaded machine may take longer than that between two decodes).
+    stamp = time.monotonic()
+    got = receive(bus, dec, len(PHYS), stamp=stamp)
     assert len(got) == len(PHYS)
     assert all(m.timestamp > 0 for m in got)  # kernel receive timestamps
-    x, ages = dec.snapshot(time.monotonic())
+    x, ages = dec.snapshot(stamp)
     for name, v in EXPECTED.items():
         assert x[I[name]] == pytest.approx(v, abs=1e-6), name
         assert ages[I[name]] >= 0
@@ -188,7 +194,10 @@ def test_canplayer_log_decoded_and_kernel_filters(
         log = tmp_path / "traffic.log"
         log.write_text("\n".join(lines) + "\n")
         subprocess.run([tool("canplayer"), "-I", str(log)], check=True, timeout=60)
-        got = receive(bus, dec, n_ours)
+        # Drained after the playback, as one batch with one stamp (the daemon's tick does the same): how
+        # long this process takes to decode them on a loaded machine is not what the test is about.
+        stamp = time.monotonic()
+        got = receive(bus, dec, n_ours, stamp=stamp)
         assert len(got) == n_ours
         assert not any(m.arbitration_id == 0x3E8 for m in got + drain(bus, dec))  # the kernel filtered them
         raw_got = drain(raw_bus, raw_dec, quiet_s=0.5)
@@ -197,7 +206,7 @@ def test_canplayer_log_decoded_and_kernel_filters(
     finally:
         raw_bus.shutdown()
     assert dec.counters["rx"] == n_ours and dec.counters["unknown_id"] == 0
-    assert sum(v for k, v in dec.counters.items() if k != "rx") == 0  # counters in sequence, CRCs good
+    assert sum(v for k, v in dec.counters.items() if k != "rx") == 0, dec.counters  # in sequence, CRCs good
     # The last frames may be older than their timeouts by now: judge each input as of its message's last
     # arrival (the decoder's own record of it).
     status = dec.message_status(time.monotonic())

@@ -234,8 +234,11 @@ def test_simulate_daemon_display(vcan_channel: str, tmp_path: Path) -> None:
         bus_seq = [data for i, data in witnessed if i == fid]
         disp_seq = [f["data"] for f in frames if f["role"] == role]
         assert disp_seq, role
-        start = bus_seq.index(disp_seq[0])
-        assert bus_seq[start : start + len(disp_seq)] == disp_seq, f"{role}: display missed or reordered"
+        # The display's frames are one contiguous run of the bus's (identical payloads recur every 256
+        # frames of a constant estimate, so the run is found by its whole length, not its first frame).
+        starts = [i for i, data in enumerate(bus_seq) if data == disp_seq[0]]
+        runs = [i for i in starts if bus_seq[i : i + len(disp_seq)] == disp_seq]
+        assert runs, f"{role}: display missed or reordered frames"
         for f in (x for x in frames if x["role"] == role):
             want = _cantools_values(config, role, fid, f["data"])
             for field, v in want.items():

@@ -7,14 +7,35 @@ import math
 import numpy as np
 import pytest
 
-from estimatord.sim.params import PlantParams, equivalent_mass_per_gear, fallback_vehicle
+from estimatord.sim.params import PlantParams, equivalent_mass_per_gear
 from estimatord.sim.plant import PlantEvents, simulate_plant
 from estimatord.sim.road import RoadBuilder
 from estimatord.sim.scenarios import run_scenario
 from estimatord.sim.trace import RoutePlan, SpeedTrace, trace_from_route
 from estimatord.vocab.types import G
+from estimatord.vocab.vehicle import VehicleParams
 
-VEH = fallback_vehicle()
+
+def six_speed_vehicle() -> VehicleParams:
+    """A ~1.9 t SUV with a six-speed automatic: the plant tests' own vehicle, apart from the shipped one."""
+    return VehicleParams(
+        mass_kg=1900.0,
+        mass_min_kg=1200.0,
+        mass_max_kg=3200.0,
+        drag_coefficient=0.36,
+        frontal_area_m2=2.6,
+        air_density_kg_m3=1.225,
+        rolling_resistance=0.011,
+        viscous_loss_n_s_m=6.0,
+        wheel_radius_m=0.36,
+        gear_ratios=(4.148, 2.370, 1.556, 1.155, 0.859, 0.686),
+        final_drive_ratio=3.2,
+        driveline_efficiency=0.92,
+        brake_gain_n_per_bar=190.0,
+    )
+
+
+VEH = six_speed_vehicle()
 PLANT = PlantParams()
 NO_EVENTS = PlantEvents(brake_factor=np.ones(16), shift_factor=np.zeros(16), brake_fade=False)
 KMH = 1 / 3.6

@@ -165,8 +165,6 @@ def run_unit(unit: Unit) -> UnitResult:
 
     t0 = time.perf_counter()
     config = reference_config()
-    if config is None:
-        raise RuntimeError("the reference configuration cannot be loaded")
     veh = estimator_vehicle(config)
     est_s, sup_s, out_s = apply_overrides(config, unit.overrides)
     base = true_base_mass(veh.mass_kg, unit.seed, unit.scenario)

@@ -8,8 +8,8 @@ curves, the torque converter's capacity and torque-ratio curves, the lock-up clu
 shift transients, the rotating inertias, the brake's thermal fade, the body's pitch on its suspension and the
 driver's gains.
 
-The reference values describe a ~1.9 t compact SUV with a 2.2 l turbo-diesel (420 Nm) and a six-speed
-torque-converter automatic, the class of the paper's test car (section III-D).
+The reference values describe the powertrain of a ~1.9 t compact SUV with a 2.2 l turbo-diesel (420 Nm) and a
+torque-converter automatic (its ratios are the vehicle's), the class of the paper's test car (section III-D).
 """
 
 from __future__ import annotations
@@ -19,35 +19,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from estimatord.vocab.vehicle import VehicleParams
-
-
-def fallback_vehicle() -> VehicleParams:
-    """Reference vehicle values used when no configuration is given and the embedded one cannot be loaded."""
-    return VehicleParams(
-        mass_kg=1900.0,
-        mass_min_kg=1200.0,
-        mass_max_kg=3200.0,
-        drag_coefficient=0.36,
-        frontal_area_m2=2.6,
-        air_density_kg_m3=1.225,
-        rolling_resistance=0.011,
-        viscous_loss_n_s_m=6.0,
-        wheel_radius_m=0.36,
-        gear_ratios=(4.148, 2.370, 1.556, 1.155, 0.859, 0.686),
-        final_drive_ratio=3.2,
-        driveline_efficiency=0.92,
-        brake_gain_n_per_bar=190.0,
-    )
-
-
-def reference_vehicle() -> VehicleParams:
-    """The reference vehicle of the embedded default configuration (falls back to built-in values)."""
-    try:
-        from estimatord.config import load_config
-
-        return load_config(None).vehicle
-    except Exception:  # config not available (yet) or broken: the simulator must still run
-        return fallback_vehicle()
 
 
 @dataclass(frozen=True)

@@ -52,13 +52,16 @@ class Road:
     surface_names: tuple[tuple[float, str], ...] = ()  # (start distance, name) for reports
 
     def gradient_at(self, x_m: np.ndarray | float) -> np.ndarray:
-        return np.interp(x_m, self.grade_x_m, self.grade_pct)
+        values: np.ndarray = np.interp(x_m, self.grade_x_m, self.grade_pct)
+        return values
 
     def c_mu_at(self, x_m: np.ndarray | float) -> np.ndarray:
-        return np.interp(x_m, self.surf_x_m, self.c_mu)
+        values: np.ndarray = np.interp(x_m, self.surf_x_m, self.c_mu)
+        return values
 
     def curvature_at(self, x_m: np.ndarray | float) -> np.ndarray:
-        return np.interp(x_m, self.curv_x_m, self.curvature_1pm)
+        values: np.ndarray = np.interp(x_m, self.curv_x_m, self.curvature_1pm)
+        return values
 
     def height_m(self, x_m: np.ndarray) -> np.ndarray:
         """Road height along the path (integral of sin θ), for plots and loop-closure checks."""

@@ -22,13 +22,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from estimatord.sim.errors import (
-    ErrorModel,
-    crank_equivalent_torque,
-    report,
-    resolution_from_config,
-    true_specific_force,
-)
+from estimatord.sim.ecu_reports import crank_equivalent_torque, report, true_specific_force
+from estimatord.sim.errors import ErrorModel, resolution_from_config
 from estimatord.sim.params import PlantParams, equivalent_mass_per_gear
 from estimatord.sim.plant import PlantEvents, simulate_plant
 from estimatord.sim.road import Road, road_from_profile

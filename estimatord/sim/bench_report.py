@@ -28,99 +28,118 @@ def _table(rows: list[dict[str, Any]]) -> str:
     return head + "".join("| " + " | ".join(_fmt(r[k]) for k in ROW_KEYS) + " |\n" for r in rows)
 
 
-def _plots(outdir: Path, seed: int, duration_s: float | None) -> list[tuple[str, str]]:
-    """Re-simulate a few evaluation drives and plot estimates against truth. Returns (file, caption)."""
-    import matplotlib
+@dataclasses.dataclass(frozen=True)
+class _Drives:
+    """Re-simulates evaluation drives and runs the estimators over them, for the plots."""
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    config: Any
+    seed: int
+    duration_s: float | None
 
-    from estimatord.core.estimator import Estimator
-    from estimatord.sim.scenarios import reference_config, run_scenario
+    @property
+    def vehicle(self) -> Any:
+        return estimator_vehicle(self.config)
 
-    config = reference_config()
-    assert config is not None
-    veh = estimator_vehicle(config)
-    figs: list[tuple[str, str]] = []
+    def sim(self, name: str, **kw: Any) -> Any:
+        from estimatord.sim.scenarios import run_scenario
 
-    def sim(name: str, **kw: Any) -> Any:
-        return run_scenario(name, seed=seed, true_mass_kg=true_base_mass(veh.mass_kg, seed, name),
-                            duration_s=duration_s, **kw)
+        base = true_base_mass(self.vehicle.mass_kg, self.seed, name)
+        return run_scenario(name, seed=self.seed, true_mass_kg=base, duration_s=self.duration_s, **kw)
 
-    def est(r: Any, method: str = "pea", sup: Any = None, **kw: Any) -> np.ndarray:
-        e = Estimator(veh, dataclasses.replace(config.estimator, method=method, **kw),
+    def est(self, r: Any, method: str = "pea", sup: Any = None, **kw: Any) -> np.ndarray:
+        from estimatord.core.estimator import Estimator
+
+        config = self.config
+        e = Estimator(self.vehicle, dataclasses.replace(config.estimator, method=method, **kw),
                       sup if sup is not None else config.supervisor, config.output, r.available)
         return e.run(r.signals)
 
-    # Fig. 9 / 10 / 11: mass and gradient of every estimator against truth.
-    for name, xaxis in (("lommel", "t"), ("rural", "x"), ("urban", "t")):
-        r = sim(name)
-        x = r.truth["distance_m"] if xaxis == "x" else r.t
-        fig, ax = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
-        ax[0].plot(x, r.truth["mass_kg"], "k", lw=2, label="truth")
-        ax[1].plot(x, r.truth["gradient_pct"], "k", lw=2, label="truth")
-        for m in ESTIMATORS:
-            out = est(r, m)
-            ax[0].plot(x, out[:, 0], color=COLORS[m], lw=1, label=m)
-            ax[1].plot(x, out[:, 2], color=COLORS[m], lw=0.8, label=m)
-        ax[0].set_ylabel("mass (kg)")
-        ax[1].set_ylabel("gradient (%)")
-        ax[1].set_xlabel("distance (m)" if xaxis == "x" else "time (s)")
-        ax[0].legend(ncol=6, fontsize=8)
-        ax[0].set_title(f"{name}, evaluation seed {seed}, realistic errors")
-        tm = r.truth["mass_kg"][0]
-        ax[0].set_ylim(tm * 0.8, tm * 1.2)
-        fig.tight_layout()
-        fname = f"estimates_{name}.png"
-        fig.savefig(outdir / fname, dpi=80)
-        plt.close(fig)
-        figs.append((fname, f"Mass and gradient estimates against the truth, {name} "
-                     f"({'over distance, as Fig. 11' if xaxis == 'x' else 'over time, as Fig. 9-10'})."))
 
-    # Fig. 10 on clean data.
-    r = sim("rural", errors="clean")
+def _save(fig: Any, outdir: Path, fname: str) -> None:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(outdir / fname, dpi=80)
+    plt.close(fig)
+
+
+def _plot_estimates(d: _Drives, outdir: Path, name: str, xaxis: str) -> tuple[str, str]:
+    """Fig. 9 / 10 / 11: mass and gradient of every estimator against truth."""
+    import matplotlib.pyplot as plt
+
+    r = d.sim(name)
+    x = r.truth["distance_m"] if xaxis == "x" else r.t
+    fig, ax = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
+    ax[0].plot(x, r.truth["mass_kg"], "k", lw=2, label="truth")
+    ax[1].plot(x, r.truth["gradient_pct"], "k", lw=2, label="truth")
+    for m in ESTIMATORS:
+        out = d.est(r, m)
+        ax[0].plot(x, out[:, 0], color=COLORS[m], lw=1, label=m)
+        ax[1].plot(x, out[:, 2], color=COLORS[m], lw=0.8, label=m)
+    ax[0].set_ylabel("mass (kg)")
+    ax[1].set_ylabel("gradient (%)")
+    ax[1].set_xlabel("distance (m)" if xaxis == "x" else "time (s)")
+    ax[0].legend(ncol=6, fontsize=8)
+    ax[0].set_title(f"{name}, evaluation seed {d.seed}, realistic errors")
+    tm = r.truth["mass_kg"][0]
+    ax[0].set_ylim(tm * 0.8, tm * 1.2)
+    fname = f"estimates_{name}.png"
+    _save(fig, outdir, fname)
+    return (fname, f"Mass and gradient estimates against the truth, {name} "
+            f"({'over distance, as Fig. 11' if xaxis == 'x' else 'over time, as Fig. 9-10'}).")
+
+
+def _plot_clean(d: _Drives, outdir: Path) -> tuple[str, str]:
+    """Fig. 10 on clean data."""
+    import matplotlib.pyplot as plt
+
+    r = d.sim("rural", errors="clean")
     fig, ax = plt.subplots(figsize=(11, 4))
     ax.plot(r.t, r.truth["mass_kg"], "k", lw=2, label="truth")
     for m in ESTIMATORS:
-        ax.plot(r.t, est(r, m)[:, 0], color=COLORS[m], lw=1, label=m)
+        ax.plot(r.t, d.est(r, m)[:, 0], color=COLORS[m], lw=1, label=m)
     ax.set_ylim(r.truth["mass_kg"][0] * 0.85, r.truth["mass_kg"][0] * 1.15)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("mass (kg)")
     ax.legend(ncol=6, fontsize=8)
     ax.set_title("rural, clean data (all error sources off), as Fig. 10")
-    fig.tight_layout()
-    fig.savefig(outdir / "estimates_rural_clean.png", dpi=80)
-    plt.close(fig)
-    figs.append(("estimates_rural_clean.png", "Every estimator on clean data (Fig. 10)."))
+    _save(fig, outdir, "estimates_rural_clean.png")
+    return ("estimates_rural_clean.png", "Every estimator on clean data (Fig. 10).")
 
-    # Fig. 7: braking reported 1.75x, supervised against unsupervised PEA.
+
+def _plot_brake_scale(d: _Drives, outdir: Path) -> tuple[str, str]:
+    """Fig. 7: braking reported 1.75x, supervised against unsupervised PEA."""
+    import matplotlib.pyplot as plt
+
     from estimatord.sim.errors import ErrorModel
 
-    r = sim("urban", errors=ErrorModel.clean().with_(brake_report_scale=1.75))
+    r = d.sim("urban", errors=ErrorModel.clean().with_(brake_report_scale=1.75))
     sup_off = dataclasses.replace(
-        config.supervisor, **{f.name: False for f in dataclasses.fields(config.supervisor)
-                              if f.name.startswith("enable_")})
+        d.config.supervisor, **{f.name: False for f in dataclasses.fields(d.config.supervisor)
+                                if f.name.startswith("enable_")})
     fig, ax = plt.subplots(figsize=(11, 4))
     ax.plot(r.t, r.truth["mass_kg"], "k", lw=2, label="truth")
-    ax.plot(r.t, est(r)[:, 0], "C0", label="PEA, supervised")
-    ax.plot(r.t, est(r, sup=sup_off)[:, 0], "C0--", label="PEA, supervisor off")
-    ax.plot(r.t, est(r, "rls")[:, 0], "C2", label="RLS, supervised")
-    ax.plot(r.t, est(r, "rls", sup=sup_off)[:, 0], "C2--", label="RLS, supervisor off")
+    ax.plot(r.t, d.est(r)[:, 0], "C0", label="PEA, supervised")
+    ax.plot(r.t, d.est(r, sup=sup_off)[:, 0], "C0--", label="PEA, supervisor off")
+    ax.plot(r.t, d.est(r, "rls")[:, 0], "C2", label="RLS, supervised")
+    ax.plot(r.t, d.est(r, "rls", sup=sup_off)[:, 0], "C2--", label="RLS, supervisor off")
     ax.set_ylim(r.truth["mass_kg"][0] * 0.6, r.truth["mass_kg"][0] * 1.4)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("mass (kg)")
     ax.legend()
     ax.set_title("urban, reported braking x 1.75 while braking (Fig. 7), otherwise clean")
-    fig.tight_layout()
-    fig.savefig(outdir / "fig7_brake_scale.png", dpi=80)
-    plt.close(fig)
-    figs.append(("fig7_brake_scale.png", "Reported braking force x 1.75: supervised PEA and RLS against the "
-                 "same estimators with every supervisor criterion off (Fig. 7)."))
+    _save(fig, outdir, "fig7_brake_scale.png")
+    return ("fig7_brake_scale.png", "Reported braking force x 1.75: supervised PEA and RLS against the "
+            "same estimators with every supervisor criterion off (Fig. 7).")
 
-    # Fig. 12: condition number with and without fusion; supervisor activity.
-    r = sim("lommel")
-    out_f = est(r)
-    out_n = est(r, use_fusion=False)
+
+def _plot_condition(d: _Drives, outdir: Path) -> tuple[str, str]:
+    """Fig. 12: condition number with and without fusion; supervisor activity."""
+    import matplotlib.pyplot as plt
+
+    r = d.sim("lommel")
+    out_f = d.est(r)
+    out_n = d.est(r, use_fusion=False)
     fig, ax = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
     ax[0].semilogy(r.t, out_n[:, 7], "C3", lw=0.8, label="without fusion")
     ax[0].semilogy(r.t, out_f[:, 7], "C0", lw=0.8, label="with fusion (eq. 19)")
@@ -135,14 +154,28 @@ def _plots(outdir: Path, seed: int, duration_s: float | None) -> list[tuple[str,
     ax[1].set_yticks([k + 0.5 for k in range(len(bits))])
     ax[1].set_yticklabels([str(b.name) for b in bits], fontsize=7)
     ax[1].set_xlabel("time (s)")
-    fig.tight_layout()
-    fig.savefig(outdir / "fig12_condition_supervisor.png", dpi=80)
-    plt.close(fig)
+    _save(fig, outdir, "fig12_condition_supervisor.png")
     med_f, med_n = float(np.nanmedian(out_f[:, 7])), float(np.nanmedian(out_n[:, 7]))
-    figs.append(("fig12_condition_supervisor.png",
-                 f"Condition number of M with and without the accelerometer rows (median {med_f:.3g} with, "
-                 f"{med_n:.3g} without), and when each supervisor criterion paused the mass "
-                 "(Fig. 12, III-C)."))
+    return ("fig12_condition_supervisor.png",
+            f"Condition number of M with and without the accelerometer rows (median {med_f:.3g} with, "
+            f"{med_n:.3g} without), and when each supervisor criterion paused the mass "
+            "(Fig. 12, III-C).")
+
+
+def _plots(outdir: Path, seed: int, duration_s: float | None) -> list[tuple[str, str]]:
+    """Re-simulate a few evaluation drives and plot estimates against truth. Returns (file, caption)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+
+    from estimatord.sim.scenarios import reference_config
+
+    d = _Drives(reference_config(), seed, duration_s)
+    figs = [_plot_estimates(d, outdir, name, xaxis) for name, xaxis in (("lommel", "t"), ("rural", "x"),
+                                                                        ("urban", "t"))]
+    figs.append(_plot_clean(d, outdir))
+    figs.append(_plot_brake_scale(d, outdir))
+    figs.append(_plot_condition(d, outdir))
     return figs
 
 
@@ -171,7 +204,6 @@ def error_budget(seed: int, scenarios: tuple[str, ...] = ("rural", "urban"), met
     from estimatord.sim.scenarios import reference_config, run_scenario
 
     config = reference_config()
-    assert config is not None
     veh = estimator_vehicle(config)
     real, clean = ErrorModel.realistic(), ErrorModel.clean()
     variants: list[tuple[str, ErrorModel]] = [("all error sources on", real)]

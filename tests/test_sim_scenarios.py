@@ -126,3 +126,30 @@ def test_bad_inputs_are_refused(tmp_path: Path) -> None:
     back.write_text("distance_m,gradient_pct\n0,0\n100,5\n50,1\n")
     with pytest.raises(ValueError, match="increasing"):
         run_scenario("urban", gradient_profile=back, duration_s=10.0)
+
+
+def test_a_broken_embedded_configuration_is_an_error_not_another_car(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """No silent fallback: the simulated car is the shipped one, or the run stops and says why."""
+    import estimatord.config
+    from estimatord.config import ConfigError
+    from estimatord.sim.scenarios import reference_config
+
+    broken = tmp_path / "reference.yaml"
+    broken.write_text("vehicle: [not, a, mapping\n")
+    monkeypatch.setattr(estimatord.config, "default_config_path", lambda: broken)
+    reference_config.cache_clear()
+    try:
+        with pytest.raises(ConfigError, match="embedded default"):
+            run_scenario("urban", seed=1, duration_s=5.0)
+    finally:
+        reference_config.cache_clear()
+    with pytest.raises(ValueError, match="needs a vehicle"):
+        run_scenario("urban", seed=1, config=None, duration_s=5.0)
+
+
+def test_the_default_car_is_the_shipped_one() -> None:
+    from estimatord.sim.scenarios import reference_config
+
+    r = run_scenario("urban", seed=1, duration_s=5.0)
+    assert r.vehicle == reference_config().vehicle

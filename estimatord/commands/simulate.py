@@ -105,7 +105,7 @@ def _simulate(args: argparse.Namespace) -> int:
         result = run_scenario(
             args.scenario, seed=args.seed, ballast_kg=args.ballast_kg, errors=errors,
             torque_scale_error_pct=args.torque_scale_error_pct, config=config,
-            vehicle=None if config is None else config.vehicle, speed_trace=args.speed_trace,
+            vehicle=config.vehicle, speed_trace=args.speed_trace,
             gradient_profile=args.gradient_profile, true_mass_kg=args.true_mass_kg,
             duration_s=args.duration_s,
         )
@@ -125,11 +125,8 @@ def _write(args: argparse.Namespace, result: Any, config: Any, t0: float, t_sim:
 
     traffic: tuple[str, ...] = ()
     if not args.no_traffic:
-        if config is None:
-            print("estimatord simulate: no configuration/DBC, traffic logs skipped", file=sys.stderr)
-        else:
-            exts = args.traffic_format or ["log", "asc"]
-            traffic = tuple(f"traffic.{e.lstrip('.')}" for e in exts)
+        exts = args.traffic_format or ["log", "asc"]
+        traffic = tuple(f"traffic.{e.lstrip('.')}" for e in exts)
     try:
         written = write_drive(result, args.out_dir, config, traffic=traffic)
     except (OSError, ValueError) as exc:

@@ -131,13 +131,13 @@ def test_bad_inputs_are_refused(tmp_path: Path) -> None:
 def test_a_broken_embedded_configuration_is_an_error_not_another_car(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """No silent fallback: the simulated car is the shipped one, or the run stops and says why."""
-    import estimatord.config
+    import estimatord.config.load
     from estimatord.config import ConfigError
     from estimatord.sim.scenarios import reference_config
 
     broken = tmp_path / "reference.yaml"
     broken.write_text("vehicle: [not, a, mapping\n")
-    monkeypatch.setattr(estimatord.config, "default_config_path", lambda: broken)
+    monkeypatch.setattr(estimatord.config.load, "default_config_path", lambda: broken)
     reference_config.cache_clear()
     try:
         with pytest.raises(ConfigError, match="embedded default"):

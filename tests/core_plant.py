@@ -37,7 +37,7 @@ REF_VEHICLE = VehicleParams(
 
 
 def default_settings(**est: object) -> tuple[EstimatorSettings, SupervisorSettings, OutputSettings]:
-    return EstimatorSettings(**est), SupervisorSettings(), OutputSettings()  # type: ignore[arg-type]
+    return EstimatorSettings(**{"method": "pea", **est}), SupervisorSettings(), OutputSettings()  # type: ignore[arg-type]
 
 
 def availability(*names: str) -> np.ndarray:

@@ -138,10 +138,10 @@ class ReferenceEstimator:
     crit: dict[str, _Crit] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        e, o, v = self.est, self.out, self.vehicle
+        e, v = self.est, self.vehicle
         self.h = 1.0 / e.rate_hz
         self.method = e.method
-        self.series = e.method == "pea-series" or o.structure == "in-series"
+        self.series = e.method == "pea-series"
         self.fref = v.mass_kg * e.scale_accel_mps2
         cmu = v.rolling_resistance
         self.cmu = cmu

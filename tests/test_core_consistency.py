@@ -38,26 +38,24 @@ def _close(a: np.ndarray, b: np.ndarray) -> None:
     )
 
 
-CASES = [(m, "output-filter", True, False, True) for m in ESTIMATORS] + [
-    ("pea", "in-series", True, False, True),
-    ("pea", "output-filter", False, False, True),
-    ("pea-series", "in-series", False, False, True),
-    ("pea-series", "in-series", True, True, False),
-    ("pea-series", "in-series", True, False, False),
-    ("pea", "output-filter", True, True, True),
-    ("kf", "output-filter", True, False, True),
+CASES = [(m, True, False, True) for m in ESTIMATORS] + [
+    ("pea", False, False, True),
+    ("pea-series", False, False, True),
+    ("pea-series", True, True, False),
+    ("pea-series", True, False, False),
+    ("pea", True, True, True),
+    ("kf", True, False, True),
 ]
 
-
-@pytest.mark.parametrize(("method", "structure", "fusion", "bias", "icept"), CASES)
+@pytest.mark.parametrize(("method", "fusion", "bias", "icept"), CASES)
 def test_step_batch_reference_agree(
-    signals: np.ndarray, method: str, structure: str, fusion: bool, bias: bool, icept: bool
+    signals: np.ndarray, method: str, fusion: bool, bias: bool, icept: bool
 ) -> None:
     est = EstimatorSettings(
         method=method, use_fusion=fusion, estimate_accel_bias=bias, series_mass_intercept=icept
     )
     sup = SupervisorSettings()
-    out = OutputSettings(structure=structure)
+    out = OutputSettings()
     stepper = Estimator(REF_VEHICLE, est, sup, out, AVAIL)
     batch = Estimator(REF_VEHICLE, est, sup, out, AVAIL)
     ref = make_reference(REF_VEHICLE, est, sup, out, list(AVAIL))

@@ -19,7 +19,6 @@ from estimatord.core.model import (
     mass_gradient_to_theta,
     net_force,
     p1_from_grade_pct,
-    pack_params,
     powertrain_force,
     s_from_theta,
     scaling_matrix,
@@ -27,6 +26,7 @@ from estimatord.core.model import (
     theta_from_s,
     theta_to_mass_gradient,
 )
+from estimatord.core.params import pack_params
 from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
 from estimatord.vocab.types import (
     IN_BRAKE_PRESSURE,
@@ -41,7 +41,11 @@ from estimatord.vocab.types import (
 
 def _pr(*names: str) -> np.ndarray:
     return pack_params(
-        REF_VEHICLE, EstimatorSettings(), SupervisorSettings(), OutputSettings(), availability(*names)
+        REF_VEHICLE,
+        EstimatorSettings(method="pea"),
+        SupervisorSettings(),
+        OutputSettings(),
+        availability(*names),
     )
 
 
@@ -176,10 +180,8 @@ def test_pack_params_validates() -> None:
         pack_params(
             REF_VEHICLE, EstimatorSettings(method="lms"), SupervisorSettings(), OutputSettings(), avail
         )
-    with pytest.raises(ValueError, match="structure"):
-        pack_params(
-            REF_VEHICLE, EstimatorSettings(), SupervisorSettings(), OutputSettings(structure="x"), avail
-        )
+    with pytest.raises(TypeError, match="structure"):  # one key per meaning: estimator.method says it
+        OutputSettings(structure="x")  # type: ignore[call-arg]
     with pytest.raises(ValueError, match="available"):
         pack_params(REF_VEHICLE, EstimatorSettings(), SupervisorSettings(), OutputSettings(), avail[:3])
     pr = _pr("v_mps", "ax_mps2")

@@ -3,6 +3,7 @@ output-filter structures, NaN safety (hold + INPUT_INVALID) and the FAULT reset.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import numpy as np
@@ -143,10 +144,13 @@ def test_internal_non_finite_state_resets_with_fault() -> None:
     assert out[-1, 4] != EstimateStatus.FAULT
 
 
-def test_in_series_structure_selectable_both_ways() -> None:
+def test_in_series_structure_is_the_method_and_the_default() -> None:
+    """One key per meaning: estimator.method selects III-B ("pea-series"), there is no output.structure,
+    and the code's default is the shipped configuration's method."""
+    assert "structure" not in {f.name for f in dataclasses.fields(OutputSettings)}
     sig = drive().signals
     a = make("pea-series").run(sig)
-    b = make("pea", structure="in-series").run(sig)
+    b = Estimator(REF_VEHICLE, EstimatorSettings(), SupervisorSettings(), OutputSettings(), AVAIL).run(sig)
     c = make("pea").run(sig)
     assert np.array_equal(a, b)
     assert not np.array_equal(a, c)
@@ -158,7 +162,7 @@ def test_availability_vector_must_match() -> None:
     with pytest.raises(ValueError):
         Estimator(
             REF_VEHICLE,
-            EstimatorSettings(),
+            EstimatorSettings(method="pea"),
             SupervisorSettings(),
             OutputSettings(),
             np.ones(N_INPUTS - 1, bool),

@@ -45,7 +45,8 @@ def settle_time(err: np.ndarray, tol: float, rate_hz: float = 100.0) -> float:
 
 
 def run(sig: np.ndarray, avail: np.ndarray = AVAIL, **est: object) -> np.ndarray:
-    e = Estimator(REF_VEHICLE, EstimatorSettings(**est), SupervisorSettings(), OutputSettings(), avail)  # type: ignore[arg-type]
+    est_settings = EstimatorSettings(**{"method": "pea", **est})  # type: ignore[arg-type]
+    e = Estimator(REF_VEHICLE, est_settings, SupervisorSettings(), OutputSettings(), avail)
     return e.run(sig)
 
 
@@ -83,7 +84,8 @@ def test_tracks_time_varying_gradient() -> None:
 
 
 def _raw_pea_mass(sig: np.ndarray, avail: np.ndarray, **est: object) -> np.ndarray:
-    e = Estimator(REF_VEHICLE, EstimatorSettings(**est), SupervisorSettings(), OutputSettings(), avail)  # type: ignore[arg-type]
+    est_settings = EstimatorSettings(**{"method": "pea", **est})  # type: ignore[arg-type]
+    e = Estimator(REF_VEHICLE, est_settings, SupervisorSettings(), OutputSettings(), avail)
     out = np.empty(len(sig))
     fref = e._pr[L.P_FREF]
     for i, x in enumerate(sig):
@@ -214,7 +216,7 @@ def test_coasting_in_neutral_holds() -> None:
     r = plant(2000.0, 0.0, 30.0)
     sig = r.signals.copy()
     sig[:, IN_DRIVE_FORCE] = 0.0
-    e = Estimator(REF_VEHICLE, EstimatorSettings(), SupervisorSettings(), OutputSettings(), AVAIL)
+    e = Estimator(REF_VEHICLE, EstimatorSettings(method="pea"), SupervisorSettings(), OutputSettings(), AVAIL)
     e.restore(1800.0, 30.0)
     out = e.run(sig)
     assert np.all(out[:, 0] == 1800.0)
@@ -257,7 +259,8 @@ def test_driveline_inertia_as_equivalent_mass() -> None:
     sig[:, IN_GEAR] = 3.0
     avail = availability("v_mps", "drive_force_n", "ax_mps2", "gear")
     veh = dataclasses.replace(REF_VEHICLE, gear_equivalent_mass_kg=(300.0, 200.0, 120.0, 80.0))
-    good = Estimator(veh, EstimatorSettings(), SupervisorSettings(), OutputSettings(), avail).run(sig)
-    bad = Estimator(REF_VEHICLE, EstimatorSettings(), SupervisorSettings(), OutputSettings(), avail).run(sig)
+    pea = EstimatorSettings(method="pea")
+    good = Estimator(veh, pea, SupervisorSettings(), OutputSettings(), avail).run(sig)
+    bad = Estimator(REF_VEHICLE, pea, SupervisorSettings(), OutputSettings(), avail).run(sig)
     assert abs(good[-1, 0] - 1800.0) < 0.005 * 1800.0 and abs(good[-1, 2] - 4.0) < 0.1
     assert abs(bad[-1, 0] - 1800.0) > 0.03 * 1800.0

@@ -13,7 +13,7 @@ from core_plant import REF_VEHICLE, PlantRun, a_braking, availability, simulate
 
 from estimatord.core import layout as L
 from estimatord.core.estimator import Estimator
-from estimatord.core.model import pack_params
+from estimatord.core.params import pack_params
 from estimatord.core.supervisor import supervise
 from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
 from estimatord.vocab.types import (
@@ -42,7 +42,7 @@ class Sup:
 
     def __init__(self, sup: SupervisorSettings | None = None, avail: np.ndarray = ALL) -> None:
         self.pr = pack_params(
-            REF_VEHICLE, EstimatorSettings(), sup or SupervisorSettings(), OutputSettings(), avail
+            REF_VEHICLE, EstimatorSettings(method="pea"), sup or SupervisorSettings(), OutputSettings(), avail
         )
         self.st = np.zeros(L.N_STATE)
         self.st[L.S_GEAR_PREV] = -100.0
@@ -172,7 +172,8 @@ def test_reasons_reach_the_output_and_gradient_keeps_running() -> None:
     avail = availability("v_mps", "drive_force_n", "ax_mps2", "brake_switch")
     sig[:, IN_BRAKE_SWITCH] = 0.0
     sig[1500:2000, IN_BRAKE_SWITCH] = np.nan  # brake switch invalid for 5 s
-    out = Estimator(REF_VEHICLE, EstimatorSettings(), SupervisorSettings(), OutputSettings(), avail).run(sig)
+    pea = EstimatorSettings(method="pea")
+    out = Estimator(REF_VEHICLE, pea, SupervisorSettings(), OutputSettings(), avail).run(sig)
     seg = out[1500:2000]
     assert np.all(seg[:, 6].astype(int) & int(Reason.INPUT_INVALID))
     assert np.all(seg[:, 0] == seg[0, 0])  # mass held (status VALID for valid_hold_s, "recently adapted")

@@ -20,7 +20,7 @@ from estimatord.vocab.vehicle import VehicleParams
 
 from . import layout as L
 from .kernel import init_state, restore, run, step
-from .model import pack_params
+from .params import pack_params
 
 N_OUT = L.N_OUT
 

@@ -94,7 +94,6 @@ def _np(n: int = 1) -> int:
 
 P_DT: Final = _np()
 P_METHOD: Final = _np()
-P_SERIES: Final = _np()  # 1: III-B in-series structure for the PEA
 # vehicle
 P_MASS_NOM: Final = _np()
 P_MASS_MIN: Final = _np()

@@ -12,8 +12,9 @@ independent samples, R_d = σ_z²/(k·h), where σ_z² is the running variance o
 then reflects what the source actually does: a settled noise-free estimate gets a small std, a noisy one a
 large std. A bias (e.g. from a mis-reported force) is, as always, invisible to any spread.
 
-The in-series structure (III-B) feeds the same filter with the switched mass estimator's value; the
-gradient filter runs whenever the inputs are valid (the gradient is not paused by the mass criteria).
+The in-series structure (III-B) publishes the switched mass estimator's value itself, with a spread from
+that estimator's information (tick_output.py); the gradient filter runs whenever the regressors take data
+(valid inputs, warm, moving): the gradient is not paused by the mass criteria.
 """
 
 from __future__ import annotations

@@ -15,7 +15,9 @@ from dataclasses import dataclass
 
 @dataclass(frozen=True)
 class EstimatorSettings:
-    method: str = "pea"  # one of types.ESTIMATORS
+    # One of types.ESTIMATORS: "pea" (III-A, output filter), "pea-series" (III-B, in-series), or a baseline.
+    # The default is what the shipped configuration (data/reference.yaml) selects.
+    method: str = "pea-series"
     rate_hz: float = 100.0  # fixed rate of the discretised filters (the daemon's tick)
     # k of eq. 12: the input filters. Short, because the gradient path lags by about k + 1/(its forgetting)
     # (paper notes: a second of lag costs tenths of a percent of grade); long enough to keep speed
@@ -111,8 +113,6 @@ class SupervisorSettings:
 
 @dataclass(frozen=True)
 class OutputSettings:
-    # "output-filter" (III-A) or "in-series" (III-B); estimator.method "pea-series" forces "in-series".
-    structure: str = "output-filter"
     mass_process_noise_kg2_per_s: float = 0.01
     # Variance of one *independent* mass sample of the estimator; successive samples are correlated over the
     # regressor memory 1/k_FF, so the Kalman update counts k_FF·dt independent samples per tick.

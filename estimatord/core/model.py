@@ -57,13 +57,13 @@ def scaling_matrix(vehicle: VehicleParams, est: EstimatorSettings) -> np.ndarray
     return np.diag([1.0 / G, 1.0 / force_scale(vehicle, est)])
 
 
-@njit(cache=True)
+@njit()
 def s_from_theta(theta: float, cmu: float) -> float:
     """s of eq. 4b: sin(θ + atan C_mu)/cos(atan C_mu) = sin θ + C_mu cos θ."""
     return math.sin(theta) + cmu * math.cos(theta)
 
 
-@njit(cache=True)
+@njit()
 def theta_from_s(s: float, cmu: float) -> float:
     """Inverse of eq. 4b: θ = asin(s cos α) - α, α = atan C_mu (s·cos α clipped to [-1, 1])."""
     alpha = math.atan(cmu)
@@ -75,13 +75,13 @@ def theta_from_s(s: float, cmu: float) -> float:
     return math.asin(x) - alpha
 
 
-@njit(cache=True)
+@njit()
 def p1_from_grade_pct(pct: float, cmu: float) -> float:
     """Scaled first parameter g·s for a gradient in percent."""
     return G * s_from_theta(math.atan(pct / 100.0), cmu)
 
 
-@njit(cache=True)
+@njit()
 def grade_pct_from_p1(p1: float, cmu: float) -> float:
     """Gradient in percent (100 tan θ, + uphill) from the scaled first parameter g·s."""
     return 100.0 * math.tan(theta_from_s(p1 / G, cmu))
@@ -100,7 +100,7 @@ def mass_gradient_to_theta(mass_kg: float, grade_pct: float, cmu: float) -> tupl
 # ---------------------------------------------------------------- closed-form linear algebra
 
 
-@njit(cache=True)
+@njit()
 def eig_sym2(a: float, b: float, d: float) -> tuple[float, float]:
     """Eigenvalues (min, max) of the symmetric [[a, b], [b, d]]."""
     m = 0.5 * (a + d)
@@ -108,7 +108,7 @@ def eig_sym2(a: float, b: float, d: float) -> tuple[float, float]:
     return m - r, m + r
 
 
-@njit(cache=True)
+@njit()
 def eig_sym3(a11: float, a12: float, a13: float, a22: float, a23: float, a33: float) -> tuple[float, float]:
     """Eigenvalues (min, max) of a symmetric 3x3 matrix, closed form (trigonometric method)."""
     p1 = a12 * a12 + a13 * a13 + a23 * a23
@@ -141,7 +141,7 @@ def eig_sym3(a11: float, a12: float, a13: float, a22: float, a23: float, a33: fl
 COND_MAX = 1e12  # reported for a singular (or empty) M
 
 
-@njit(cache=True)
+@njit()
 def cond_from_eigs(lo: float, hi: float) -> float:
     """Eq. 23, max eig / min eig, capped at COND_MAX (M is PSD: a zero or min eig -> cap)."""
     if not (hi > 0.0) or not math.isfinite(hi):
@@ -151,7 +151,7 @@ def cond_from_eigs(lo: float, hi: float) -> float:
     return hi / lo
 
 
-@njit(cache=True)
+@njit()
 def solve3(a: np.ndarray, r0: float, r1: float, r2: float) -> tuple[float, float, float]:
     """Solve the 3x3 system a·x = r (a row-major, 9 entries) by Cramer's rule; (nan, nan, nan) if singular."""
     c00 = a[4] * a[8] - a[5] * a[7]
@@ -169,7 +169,7 @@ def solve3(a: np.ndarray, r0: float, r1: float, r2: float) -> tuple[float, float
 # ---------------------------------------------------------------- forces (jitted, per tick)
 
 
-@njit(cache=True)
+@njit()
 def powertrain_force(pr: np.ndarray, x: np.ndarray) -> tuple[float, bool, bool]:
     """Drive force at the wheels from the powertrain (N), before friction braking.
 
@@ -207,7 +207,7 @@ def powertrain_force(pr: np.ndarray, x: np.ndarray) -> tuple[float, bool, bool]:
     return 0.0, True, False
 
 
-@njit(cache=True)
+@njit()
 def brake_force(pr: np.ndarray, x: np.ndarray) -> tuple[float, bool]:
     """Friction-brake force magnitude (N, ≥ 0): brake torque / wheel radius, else pressure × gain."""
     if pr[L.P_AVAIL + IN_BRAKE_TORQUE] > 0.5:
@@ -223,13 +223,14 @@ def brake_force(pr: np.ndarray, x: np.ndarray) -> tuple[float, bool]:
     return 0.0, True
 
 
-@njit(cache=True)
+@njit()
 def net_force(pr: np.ndarray, f_drive: float, v: float) -> float:
     """Eq. 5: F_net = F_drive - C_VF·v - ½ρC_dA_f·v²·sgn v."""
-    return f_drive - pr[L.P_CVF] * v - pr[L.P_CDA_HALF_RHO] * v * abs(v)
+    f_net: float = f_drive - pr[L.P_CVF] * v - pr[L.P_CDA_HALF_RHO] * v * abs(v)
+    return f_net
 
 
-@njit(cache=True)
+@njit()
 def gear_equivalent_mass(pr: np.ndarray, x: np.ndarray) -> float:
     """Driveline inertia in the engaged gear as an equivalent mass (kg), 0 if not configured."""
     if pr[L.P_AVAIL + IN_GEAR] <= 0.5:
@@ -239,5 +240,6 @@ def gear_equivalent_mass(pr: np.ndarray, x: np.ndarray) -> float:
         return 0.0
     gi = math.floor(gr + 0.5)
     if 1 <= gi <= int(pr[L.P_N_GEARS]):
-        return pr[L.P_GEAR_EQM + gi - 1]
+        eq_mass: float = pr[L.P_GEAR_EQM + gi - 1]
+        return eq_mass
     return 0.0

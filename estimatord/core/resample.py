@@ -35,7 +35,8 @@ def tick_times(t: np.ndarray, rate_hz: float) -> np.ndarray:
     if t.size == 0:
         return np.zeros(0)
     n = int(np.floor((t[-1] - t[0]) * rate_hz + 1e-9)) + 1
-    return t[0] + np.arange(n) / rate_hz
+    grid: np.ndarray = t[0] + np.arange(n) / rate_hz
+    return grid
 
 
 def resample(

@@ -41,12 +41,13 @@ from . import layout as L
 _RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
 
 
-@njit(cache=True)
+@njit()
 def _avail(pr: np.ndarray, i: int) -> bool:
-    return pr[L.P_AVAIL + i] > 0.5
+    mapped: bool = pr[L.P_AVAIL + i] > 0.5
+    return mapped
 
 
-@njit(cache=True)
+@njit()
 def _above(value: float, thr: float, prev: bool, hyst: float) -> bool:
     """value > thr, released only below thr·(1 - hyst)."""
     if prev:
@@ -54,7 +55,7 @@ def _above(value: float, thr: float, prev: bool, hyst: float) -> bool:
     return value > thr
 
 
-@njit(cache=True)
+@njit()
 def _below(value: float, thr: float, prev: bool, hyst: float) -> bool:
     """value < thr, released only above thr·(1 + hyst)."""
     if prev:
@@ -62,7 +63,7 @@ def _below(value: float, thr: float, prev: bool, hyst: float) -> bool:
     return value < thr
 
 
-@njit(cache=True)
+@njit()
 def _flag(pr: np.ndarray, x: np.ndarray, i: int) -> tuple[bool, bool]:
     """(flag set, invalid) for an optional 0/1 input; unmapped -> (False, False)."""
     if not _avail(pr, i):
@@ -73,41 +74,32 @@ def _flag(pr: np.ndarray, x: np.ndarray, i: int) -> tuple[bool, bool]:
     return val >= 0.5, False
 
 
-@njit(cache=True)
-def supervise(st: np.ndarray, pr: np.ndarray, x: np.ndarray, v: float, f_pt: float, cond: float) -> int:
-    """One tick of the supervisor. Returns the reasons bitmask (0: mass adaptation allowed)."""
-    h = pr[L.P_DT]
-    hy = pr[L.P_HYST]
-    invalid = False
-    prev = st[L.S_SUP_ACT : L.S_SUP_ACT + L.N_CRIT]
-
-    r_low_speed = _below(v, pr[L.P_MIN_V], prev[L.C_LOW_SPEED] > 0.5, hy)
-    r_standstill = _below(abs(v), pr[L.P_STANDSTILL_V], prev[L.C_STANDSTILL] > 0.5, hy)
-    r_low_drive_force = _below(abs(f_pt), pr[L.P_MIN_F], prev[L.C_LOW_DRIVE_FORCE] > 0.5, hy)
-
-    # Braking: any available brake signal.
-    braking = False
-    on, bad = _flag(pr, x, IN_BRAKE_SWITCH)
-    braking = braking or on
-    invalid = invalid or bad
-    pb = prev[L.C_BRAKING] > 0.5
+@njit()
+def _braking(pr: np.ndarray, x: np.ndarray, prev: bool, hy: float) -> tuple[bool, bool]:
+    """BRAKING: any available brake signal. Returns (active, an input invalid)."""
+    braking, invalid = _flag(pr, x, IN_BRAKE_SWITCH)
     if _avail(pr, IN_BRAKE_PRESSURE):
         p = x[IN_BRAKE_PRESSURE]
         if math.isfinite(p):
-            braking = braking or _above(p, pr[L.P_BRAKE_P_THR], pb, hy)
+            braking = braking or _above(p, pr[L.P_BRAKE_P_THR], prev, hy)
         else:
             invalid = True
     if _avail(pr, IN_BRAKE_TORQUE):
         t = x[IN_BRAKE_TORQUE]
         if math.isfinite(t):
-            braking = braking or _above(t, pr[L.P_BRAKE_T_THR], pb, hy)
+            braking = braking or _above(t, pr[L.P_BRAKE_T_THR], prev, hy)
         else:
             invalid = True
-    r_braking = braking
+    return braking, invalid
 
-    # Gear state.
+
+@njit()
+def _gear(st: np.ndarray, pr: np.ndarray, x: np.ndarray) -> tuple[int, bool, bool, bool]:
+    """Gear state: (engaged gear, gear known, GEAR_SHIFT active, an input invalid). A shift is the flag, or
+    the engaged gear changing."""
     gi = 1
     gear_ok = False
+    invalid = False
     if _avail(pr, IN_GEAR):
         g = x[IN_GEAR]
         if math.isfinite(g):
@@ -115,79 +107,101 @@ def supervise(st: np.ndarray, pr: np.ndarray, x: np.ndarray, v: float, f_pt: flo
             gear_ok = True
         else:
             invalid = True
-    r_reverse = (gear_ok and gi == -1) or v < -pr[L.P_STANDSTILL_V]
-    r_not_in_gear = gear_ok and gi == 0
-
-    # Gear shift: the flag, or the engaged gear changing.
     shifting, bad = _flag(pr, x, IN_SHIFT_ACTIVE)
-    invalid = invalid or bad
     if gear_ok:
         if st[L.S_GEAR_PREV] > -50.0 and st[L.S_GEAR_PREV] != gi:
             shifting = True
         st[L.S_GEAR_PREV] = gi
-    r_gear_shift = shifting
+    return gi, gear_ok, shifting, invalid or bad
 
-    # Converter / clutch slip.
-    ps = prev[L.C_CONVERTER_SLIP] > 0.5
+
+@njit()
+def _shaft_speed(pr: np.ndarray, x: np.ndarray, i: int) -> tuple[float, bool]:
+    """(speed, invalid) of an optional shaft-speed input; unmapped -> (nan, False)."""
+    if not _avail(pr, i):
+        return math.nan, False
+    n = x[i]
+    return n, not math.isfinite(n)
+
+
+@njit()
+def _converter_slip(
+    pr: np.ndarray, x: np.ndarray, v: float, gi: int, gear_ok: bool, prev: bool, hy: float
+) -> tuple[bool, bool]:
+    """CONVERTER_SLIP: engine vs turbine speed, and the input shaft against the wheels through the engaged
+    gear (a manual clutch, or a DCT, or a slipping box). Returns (active, an input invalid)."""
+    ne, bad_e = _shaft_speed(pr, x, IN_ENGINE_SPEED)
+    nt, bad_t = _shaft_speed(pr, x, IN_TURBINE_SPEED)
     slip = False
-    ne = math.nan
-    nt = math.nan
-    if _avail(pr, IN_ENGINE_SPEED):
-        ne = x[IN_ENGINE_SPEED]
-        if not math.isfinite(ne):
-            invalid = True
-    if _avail(pr, IN_TURBINE_SPEED):
-        nt = x[IN_TURBINE_SPEED]
-        if not math.isfinite(nt):
-            invalid = True
     nmin = pr[L.P_SLIP_MIN_RPM]
     if math.isfinite(ne) and math.isfinite(nt) and ne > nmin:
-        slip = slip or _above(abs(ne - nt) / ne, pr[L.P_MAX_SLIP], ps, hy)
-    # Input shaft against the wheels through the engaged gear (a manual clutch, or a DCT, or a slipping box).
+        slip = slip or _above(abs(ne - nt) / ne, pr[L.P_MAX_SLIP], prev, hy)
     n_in = nt if math.isfinite(nt) else ne
     ng = int(pr[L.P_N_GEARS])
     if math.isfinite(n_in) and gear_ok and 1 <= gi <= ng and n_in > nmin:
         n_wheel = v / pr[L.P_RW] * pr[L.P_GEAR_RATIO + gi - 1] * pr[L.P_FD] * _RPM_PER_RAD_S
-        slip = slip or _above(abs(n_in - n_wheel) / n_in, pr[L.P_MAX_SLIP], ps, hy)
-    r_converter_slip = slip
+        slip = slip or _above(abs(n_in - n_wheel) / n_in, pr[L.P_MAX_SLIP], prev, hy)
+    return slip, bad_e or bad_t
 
-    r_ill_conditioned = _above(cond, pr[L.P_MAX_COND], prev[L.C_ILL_CONDITIONED] > 0.5, hy)
 
-    a_on, bad = _flag(pr, x, IN_ABS_ACTIVE)
+@njit()
+def _high_lat(pr: np.ndarray, x: np.ndarray, prev: bool, hy: float) -> tuple[bool, bool]:
+    """HIGH_LAT_ACCEL: (active, input invalid)."""
+    if not _avail(pr, IN_AY):
+        return False, False
+    ay = x[IN_AY]
+    if not math.isfinite(ay):
+        return False, True
+    return _above(abs(ay), pr[L.P_MAX_AY], prev, hy), False
+
+
+@njit()
+def _bit(active: bool, i: int) -> int:
+    return (1 << i) if active else 0
+
+
+@njit()
+def _criteria(st: np.ndarray, pr: np.ndarray, x: np.ndarray, v: float, f_pt: float, cond: float) -> int:
+    """Every criterion's raw verdict this tick, as a bitmask of C_* (before enables and hold-off)."""
+    hy = pr[L.P_HYST]
+    prev = st[L.S_SUP_ACT : L.S_SUP_ACT + L.N_CRIT]
+    active = _bit(_below(v, pr[L.P_MIN_V], prev[L.C_LOW_SPEED] > 0.5, hy), L.C_LOW_SPEED)
+    active |= _bit(_below(abs(v), pr[L.P_STANDSTILL_V], prev[L.C_STANDSTILL] > 0.5, hy), L.C_STANDSTILL)
+    low_force = _below(abs(f_pt), pr[L.P_MIN_F], prev[L.C_LOW_DRIVE_FORCE] > 0.5, hy)
+    active |= _bit(low_force, L.C_LOW_DRIVE_FORCE)
+    braking, invalid = _braking(pr, x, prev[L.C_BRAKING] > 0.5, hy)
+    active |= _bit(braking, L.C_BRAKING)
+    gi, gear_ok, shifting, bad = _gear(st, pr, x)
     invalid = invalid or bad
-    e_on, bad = _flag(pr, x, IN_ESC_ACTIVE)
+    active |= _bit((gear_ok and gi == -1) or v < -pr[L.P_STANDSTILL_V], L.C_REVERSE)
+    active |= _bit(gear_ok and gi == 0, L.C_NOT_IN_GEAR)
+    active |= _bit(shifting, L.C_GEAR_SHIFT)
+    slip, bad = _converter_slip(pr, x, v, gi, gear_ok, prev[L.C_CONVERTER_SLIP] > 0.5, hy)
     invalid = invalid or bad
-    r_abs_esc = a_on or e_on
+    active |= _bit(slip, L.C_CONVERTER_SLIP)
+    ill = _above(cond, pr[L.P_MAX_COND], prev[L.C_ILL_CONDITIONED] > 0.5, hy)
+    active |= _bit(ill, L.C_ILL_CONDITIONED)
+    a_on, bad_a = _flag(pr, x, IN_ABS_ACTIVE)
+    e_on, bad_e = _flag(pr, x, IN_ESC_ACTIVE)
+    active |= _bit(a_on or e_on, L.C_ABS_ESC)
+    lat, bad = _high_lat(pr, x, prev[L.C_HIGH_LAT] > 0.5, hy)
+    active |= _bit(lat, L.C_HIGH_LAT)
+    invalid = invalid or bad_a or bad_e or bad
+    return active | _bit(invalid, L.C_INPUT_INVALID)
 
-    r_high_lat = False
-    if _avail(pr, IN_AY):
-        ay = x[IN_AY]
-        if math.isfinite(ay):
-            r_high_lat = _above(abs(ay), pr[L.P_MAX_AY], prev[L.C_HIGH_LAT] > 0.5, hy)
-        else:
-            invalid = True
-    r_input_invalid = invalid
 
+@njit()
+def supervise(st: np.ndarray, pr: np.ndarray, x: np.ndarray, v: float, f_pt: float, cond: float) -> int:
+    """One tick of the supervisor. Returns the reasons bitmask (0: mass adaptation allowed)."""
+    active = _criteria(st, pr, x, v, f_pt, cond)
+    h = pr[L.P_DT]
     reasons = 0
     hold = False
-    for i, active in (
-        (L.C_LOW_SPEED, r_low_speed),
-        (L.C_LOW_DRIVE_FORCE, r_low_drive_force),
-        (L.C_BRAKING, r_braking),
-        (L.C_CONVERTER_SLIP, r_converter_slip),
-        (L.C_GEAR_SHIFT, r_gear_shift),
-        (L.C_ILL_CONDITIONED, r_ill_conditioned),
-        (L.C_INPUT_INVALID, r_input_invalid),
-        (L.C_ABS_ESC, r_abs_esc),
-        (L.C_HIGH_LAT, r_high_lat),
-        (L.C_REVERSE, r_reverse),
-        (L.C_STANDSTILL, r_standstill),
-        (L.C_NOT_IN_GEAR, r_not_in_gear),
-    ):
+    for i in range(L.N_CRIT):
         if pr[L.P_SUP_EN + i] <= 0.5:
             st[L.S_SUP_ACT + i] = 0.0
             st[L.S_SUP_HOLD + i] = 0.0
-        elif active:
+        elif (active >> i) & 1:
             st[L.S_SUP_ACT + i] = 1.0
             st[L.S_SUP_HOLD + i] = pr[L.P_HOLD_OFF]
             reasons |= 1 << i

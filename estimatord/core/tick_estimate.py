@@ -19,12 +19,12 @@ from .route import III_A, MethodRoute
 from .tick_signals import CORRUPTING
 
 
-@njit
+@njit()
 def _clamp(x: float, lo: float, hi: float) -> float:
     return min(max(x, lo), hi)
 
 
-@njit
+@njit()
 def _ls_distance_p2(m: np.ndarray, n: np.ndarray, th: np.ndarray, three: bool) -> float:
     """Second component of M⁻¹(MΘ - N) (= Θ - Θ_LS); inf where M is singular."""
     e0 = m[0] * th[0] + m[1] * th[1] + m[2] * th[2] - n[0]
@@ -36,10 +36,11 @@ def _ls_distance_p2(m: np.ndarray, n: np.ndarray, th: np.ndarray, three: bool) -
     det = m[0] * m[4] - m[1] * m[3]
     if not (abs(det) > 1e-300):
         return math.inf
-    return (m[0] * e1 - m[3] * e0) / det
+    d1_2x2: float = (m[0] * e1 - m[3] * e0) / det
+    return d1_2x2
 
 
-@njit
+@njit()
 def _coupled_pea(
     st: np.ndarray, pr: np.ndarray, v: float, u_raw: float, regress: bool, work: np.ndarray
 ) -> bool:
@@ -60,10 +61,11 @@ def _coupled_pea(
     # Has the PEA caught up with its own regressor? MΘ̂ - N = M(Θ̂ - Θ_LS) (eq. 16), so M⁻¹(MΘ̂ - N) is
     # the distance to the regressor's least-squares solution, in parameter units.
     dp2 = _ls_distance_p2(mm, nn, th, pr[L.P_BIAS_ON] > 0.5)
-    return abs(dp2) <= pr[L.P_CONV_FRAC] * th[1]
+    converged: bool = abs(dp2) <= pr[L.P_CONV_FRAC] * th[1]
+    return converged
 
 
-@njit
+@njit()
 def _observer(st: np.ndarray, pr: np.ndarray, v: float, u_raw: float) -> None:
     """Observer (eq. 10), exact step for the held right-hand side."""
     h = pr[L.P_DT]
@@ -76,7 +78,7 @@ def _observer(st: np.ndarray, pr: np.ndarray, v: float, u_raw: float) -> None:
         st[L.S_XHAT] += h * acc_hat
 
 
-@njit
+@njit()
 def _series_gradient(
     st: np.ndarray, pr: np.ndarray, kappa: float, uf: float, af: float, beta_s: float, fused: bool,
     clean_force: bool, p2_fix: float,
@@ -102,7 +104,7 @@ def _series_gradient(
         st[L.S_THG] = st[L.S_TH + 0]
 
 
-@njit
+@njit()
 def _series_mass_intercept(
     st: np.ndarray, pr: np.ndarray, uf: float, y0: float, y1: float, ww: float, work: np.ndarray
 ) -> None:
@@ -133,7 +135,7 @@ def _series_mass_intercept(
     st[L.S_THM] = _clamp(thsr[0], pr[L.P_P2_MIN], pr[L.P_P2_MAX])
 
 
-@njit
+@njit()
 def _series_mass(
     st: np.ndarray, pr: np.ndarray, kappa: float, uf: float, af: float, beta_s: float, fused: bool,
     work: np.ndarray,
@@ -162,7 +164,7 @@ def _series_mass(
         )
 
 
-@njit
+@njit()
 def estimators(
     st: np.ndarray, pr: np.ndarray, route: MethodRoute, v: float, u_raw: float, kappa: float, uf: float,
     af: float, fused: bool, regress: bool, reasons: int, washed: bool, work: np.ndarray,

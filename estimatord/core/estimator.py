@@ -19,6 +19,7 @@ from estimatord.vocab.types import N_INPUTS, EstimateStatus
 from estimatord.vocab.vehicle import VehicleParams
 
 from . import layout as L
+from .jit_cache import enable_jit_cache
 from .kernel import init_state, restore, run, step
 from .params import pack_params
 
@@ -36,6 +37,7 @@ class Estimator:
         out_settings: OutputSettings,
         available: np.ndarray,
     ) -> None:
+        enable_jit_cache()  # before the first call compiles (or loads) the kernels; see jit_cache.py
         self.vehicle = vehicle
         self.settings = est_settings
         self.available = np.asarray(available, dtype=bool).copy()

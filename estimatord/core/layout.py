@@ -3,57 +3,15 @@
 The numerics keep *all* their state in one preallocated float64 vector ``st`` and all their constant
 parameters in another, ``pr``, so that one tick from Python is a single jitted call that allocates nothing,
 and the batch kernel is the same step in a loop. Module-level ``int`` constants are compile-time constants
-to numba, so ``st[S_VF]`` costs nothing more than a named field.
+to numba, so ``st[S_VF]`` costs nothing more than a named field (and are baked into the compiled code:
+the on-disk cache is keyed on this file's content, see jit_cache.py).
 """
 
 from __future__ import annotations
 
-import contextlib
-import hashlib
-import os
-from pathlib import Path
 from typing import Final
 
 from estimatord.vocab.types import N_INPUTS
-
-#: The modules whose jitted code bakes in these constants (core's, and the vocabulary's input indices).
-JIT_MODULES: Final = (
-    "layout",
-    "model",
-    "pea",
-    "supervisor",
-    "output",
-    "baselines",
-    "kernel",
-    "../vocab/types",
-)
-
-
-def _content_addressed_jit_cache() -> None:
-    """numba's on-disk cache (cache=True) is keyed on each function's *own* source file (mtime, size): it
-    does not notice when a constant imported from another file (these offsets) changes, and would silently
-    run stale offsets. So the core's cache lives in a directory named by a hash of every module that bakes
-    these constants in: ``$NUMBA_CACHE_DIR/estimatord-<hash>`` (default base: this package's __pycache__).
-    numba falls back to its usual locations if that is not writable. Older hash directories are pruned."""
-    import shutil
-
-    import numba
-
-    here = Path(__file__).resolve().parent
-    with contextlib.suppress(OSError):
-        digest = hashlib.sha256()
-        for m in JIT_MODULES:
-            digest.update((here / f"{m}.py").read_bytes())
-        base = Path(os.environ.get("NUMBA_CACHE_DIR") or (here / "__pycache__"))
-        target = base / f"estimatord-{digest.hexdigest()[:16]}"
-        target.mkdir(parents=True, exist_ok=True)
-        numba.config.CACHE_DIR = str(target)  # type: ignore[attr-defined]
-        for old in base.glob("estimatord-*"):
-            if old != target and old.is_dir():
-                shutil.rmtree(old, ignore_errors=True)
-
-
-_content_addressed_jit_cache()
 
 MAX_GEARS: Final = 12
 

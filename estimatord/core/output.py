@@ -36,7 +36,7 @@ ST_INVALID = int(EstimateStatus.INVALID)
 ST_FAULT = int(EstimateStatus.FAULT)
 
 
-@njit(cache=True)
+@njit()
 def mass_filter(st: np.ndarray, pr: np.ndarray, z: float, adapt: bool) -> None:
     """One tick of the supervised constant-parameter Kalman filter (III-A); holds when ``adapt`` is False."""
     if not adapt or not math.isfinite(z):
@@ -60,7 +60,7 @@ def mass_filter(st: np.ndarray, pr: np.ndarray, z: float, adapt: bool) -> None:
     st[L.S_ADAPTED] = 1.0
 
 
-@njit(cache=True)
+@njit()
 def gradient_filter(st: np.ndarray, pr: np.ndarray, z_pct: float) -> None:
     """Random-walk Kalman filter on the gradient (%): light smoothing, and a spread."""
     if not math.isfinite(z_pct):
@@ -71,7 +71,7 @@ def gradient_filter(st: np.ndarray, pr: np.ndarray, z_pct: float) -> None:
     st[L.S_KGP] = (1.0 - k) * p
 
 
-@njit(cache=True)
+@njit()
 def mass_status(st: np.ndarray, pr: np.ndarray, adapting: bool, std: float) -> int:
     """Status of the broadcast mass (types.EstimateStatus): VALID while adapting with a spread below
     ``valid_mass_std_kg`` and for ``valid_hold_s`` after the last such tick ("adapting or recently adapted"),
@@ -92,7 +92,7 @@ def mass_status(st: np.ndarray, pr: np.ndarray, adapting: bool, std: float) -> i
     return ST_INIT
 
 
-@njit(cache=True)
+@njit()
 def remember_trusted(st: np.ndarray, status: int, mass: float, std: float) -> None:
     if status == ST_VALID:
         st[L.S_TRUST_M] = mass

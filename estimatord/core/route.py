@@ -33,7 +33,7 @@ class MethodRoute(NamedTuple):
     spread: int  # SPREAD_* of a baseline
 
 
-@njit
+@njit()
 def method_route(pr_method: float) -> MethodRoute:
     """The one dispatch on the method (pr[P_METHOD], the order of types.ESTIMATORS)."""
     method = int(pr_method)

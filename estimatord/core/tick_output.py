@@ -28,7 +28,7 @@ from .route import BASELINE, III_A, III_B, SPREAD_RLS, SPREAD_RLS_MULTI, MethodR
 BIT_ILL_CONDITIONED = 1 << L.C_ILL_CONDITIONED
 
 
-@njit
+@njit()
 def _series_mass_spread(st: np.ndarray, pr: np.ndarray, p2_src: float, adapting: bool) -> tuple[float, float]:
     """III-B: the switched mass estimator is the output, holding its last trusted value while paused.
     Spread: prior and data information combined; the data's information is M_m/λ (M_m is an exponentially
@@ -48,7 +48,7 @@ def _series_mass_spread(st: np.ndarray, pr: np.ndarray, p2_src: float, adapting:
     return mass, mstd
 
 
-@njit
+@njit()
 def _baseline_mass_spread(
     st: np.ndarray, pr: np.ndarray, spread: int, p2_src: float, adapting: bool
 ) -> tuple[float, float]:
@@ -66,7 +66,7 @@ def _baseline_mass_spread(
     return mass, mstd
 
 
-@njit
+@njit()
 def _mass_and_spread(
     st: np.ndarray, pr: np.ndarray, route: MethodRoute, p2_src: float, adapting: bool
 ) -> tuple[float, float]:
@@ -78,7 +78,7 @@ def _mass_and_spread(
     return _baseline_mass_spread(st, pr, route.spread, p2_src, adapting)
 
 
-@njit
+@njit()
 def _state_finite(st: np.ndarray) -> bool:
     finite = True
     for i in range(L.N_STATE):
@@ -88,7 +88,7 @@ def _state_finite(st: np.ndarray) -> bool:
     return finite
 
 
-@njit
+@njit()
 def _gradient_status(
     st: np.ndarray, pr: np.ndarray, route: MethodRoute, warm: bool, regress: bool, reasons: int, gstd: float
 ) -> int:
@@ -103,7 +103,7 @@ def _gradient_status(
     return ST_VALID
 
 
-@njit
+@njit()
 def _publish(
     st: np.ndarray, pr: np.ndarray, route: MethodRoute, out: np.ndarray, mass: float, mstd: float,
     adapting: bool, warm: bool, regress: bool, reasons: int, cond: float,
@@ -127,7 +127,7 @@ def _publish(
         st[L.S_OUT + i] = out[i]
 
 
-@njit
+@njit()
 def output(
     st: np.ndarray, pr: np.ndarray, route: MethodRoute, out: np.ndarray, reasons: int, ok: bool,
     warm: bool, regress: bool, cond: float,

@@ -12,8 +12,9 @@ independent samples, R_d = σ_z²/(k·h), where σ_z² is the running variance o
 then reflects what the source actually does: a settled noise-free estimate gets a small std, a noisy one a
 large std. A bias (e.g. from a mis-reported force) is, as always, invisible to any spread.
 
-The in-series structure (III-B) feeds the same filter with the switched mass estimator's value; the
-gradient filter runs whenever the inputs are valid (the gradient is not paused by the mass criteria).
+The in-series structure (III-B) publishes the switched mass estimator's value itself, with a spread from
+that estimator's information (tick_output.py); the gradient filter runs whenever the regressors take data
+(valid inputs, warm, moving): the gradient is not paused by the mass criteria.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ ST_INVALID = int(EstimateStatus.INVALID)
 ST_FAULT = int(EstimateStatus.FAULT)
 
 
-@njit(cache=True)
+@njit()
 def mass_filter(st: np.ndarray, pr: np.ndarray, z: float, adapt: bool) -> None:
     """One tick of the supervised constant-parameter Kalman filter (III-A); holds when ``adapt`` is False."""
     if not adapt or not math.isfinite(z):
@@ -59,7 +60,7 @@ def mass_filter(st: np.ndarray, pr: np.ndarray, z: float, adapt: bool) -> None:
     st[L.S_ADAPTED] = 1.0
 
 
-@njit(cache=True)
+@njit()
 def gradient_filter(st: np.ndarray, pr: np.ndarray, z_pct: float) -> None:
     """Random-walk Kalman filter on the gradient (%): light smoothing, and a spread."""
     if not math.isfinite(z_pct):
@@ -70,7 +71,7 @@ def gradient_filter(st: np.ndarray, pr: np.ndarray, z_pct: float) -> None:
     st[L.S_KGP] = (1.0 - k) * p
 
 
-@njit(cache=True)
+@njit()
 def mass_status(st: np.ndarray, pr: np.ndarray, adapting: bool, std: float) -> int:
     """Status of the broadcast mass (types.EstimateStatus): VALID while adapting with a spread below
     ``valid_mass_std_kg`` and for ``valid_hold_s`` after the last such tick ("adapting or recently adapted"),
@@ -91,7 +92,7 @@ def mass_status(st: np.ndarray, pr: np.ndarray, adapting: bool, std: float) -> i
     return ST_INIT
 
 
-@njit(cache=True)
+@njit()
 def remember_trusted(st: np.ndarray, status: int, mass: float, std: float) -> None:
     if status == ST_VALID:
         st[L.S_TRUST_M] = mass

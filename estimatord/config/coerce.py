@@ -7,6 +7,7 @@ that the loader goes on and collects every problem of the file.
 from __future__ import annotations
 
 import math
+import reprlib
 import types
 import typing
 from collections.abc import Callable
@@ -18,6 +19,25 @@ MISSING: Final[Any] = object()
 ErrorSink = Callable[[str, str], None]
 """``err(key, problem)``: records one problem at a dotted key."""
 
+#: The longest quote of a value in a message: a wrong value is recognised from its start, and a huge one
+#: (a list pasted in the wrong place) must not flood the terminal or the journal.
+EXCERPT_CHARS: Final = 80
+
+
+def _excerpt_repr() -> reprlib.Repr:
+    r = reprlib.Repr()
+    r.maxlevel, r.maxlist, r.maxtuple, r.maxdict, r.maxstring = 3, 8, 8, 8, EXCERPT_CHARS
+    return r
+
+
+_EXCERPT_REPR: Final = _excerpt_repr()
+
+
+def excerpt(value: Any) -> str:
+    """``repr(value)`` cut to about :data:`EXCERPT_CHARS` characters, without building the whole repr."""
+    text = _EXCERPT_REPR.repr(value)
+    return text if len(text) <= EXCERPT_CHARS else text[: EXCERPT_CHARS - 3] + "..."
+
 
 def _is_int(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
@@ -26,23 +46,23 @@ def _is_int(value: Any) -> bool:
 def _coerce_bool(value: Any, key: str, err: ErrorSink) -> Any:
     if isinstance(value, bool):
         return value
-    err(key, f"must be true or false, got {value!r}")
+    err(key, f"must be true or false, got {excerpt(value)}")
     return MISSING
 
 
 def _coerce_int(value: Any, key: str, err: ErrorSink) -> Any:
     if _is_int(value):
         return value
-    err(key, f"must be an integer, got {value!r}")
+    err(key, f"must be an integer, got {excerpt(value)}")
     return MISSING
 
 
 def _coerce_float(value: Any, key: str, err: ErrorSink) -> Any:
     if not isinstance(value, int | float) or isinstance(value, bool):
-        err(key, f"must be a number, got {value!r}")
+        err(key, f"must be a number, got {excerpt(value)}")
         return MISSING
     if not math.isfinite(float(value)):
-        err(key, f"must be a finite number, got {value!r}")
+        err(key, f"must be a finite number, got {excerpt(value)}")
         return MISSING
     return float(value)
 
@@ -50,7 +70,7 @@ def _coerce_float(value: Any, key: str, err: ErrorSink) -> Any:
 def _coerce_str(value: Any, key: str, err: ErrorSink) -> Any:
     if isinstance(value, str):
         return value
-    err(key, f"must be a string, got {value!r}")
+    err(key, f"must be a string, got {excerpt(value)}")
     return MISSING
 
 
@@ -80,17 +100,17 @@ def coerce(value: Any, tp: Any, key: str, err: ErrorSink) -> Any:
         choices = typing.get_args(tp)
         if value in choices:
             return value
-        err(key, f"must be one of {', '.join(map(repr, choices))}, got {value!r}")
+        err(key, f"must be one of {', '.join(map(repr, choices))}, got {excerpt(value)}")
         return MISSING
     if isinstance(tp, type) and isinstance(value, tp):
         return value  # a field type this loader does not know specially: accept its own instances
-    err(key, f"cannot be set from YAML value {value!r} (field type {tp!r})")
+    err(key, f"cannot be set from YAML value {excerpt(value)} (field type {tp!r})")
     return MISSING
 
 
 def _coerce_tuple(value: Any, item_tp: Any, key: str, err: ErrorSink) -> Any:
     if not isinstance(value, list | tuple):
-        err(key, f"must be a list, got {value!r}")
+        err(key, f"must be a list, got {excerpt(value)}")
         return MISSING
     items = [coerce(v, item_tp, f"{key}[{i}]", err) for i, v in enumerate(value)]
     return MISSING if any(v is MISSING for v in items) else tuple(items)

@@ -8,7 +8,9 @@ fsync'ed so that the rename itself is durable.
 Reading never raises: a missing, truncated, corrupt, foreign-version or foreign-vehicle file gives
 ``LoadResult(state=None, problem="...")`` and the caller logs the problem and starts from the nominal mass.
 A SHA-256 over the canonical payload catches bit rot that would still parse as JSON (a digit flipped in the
-mass would otherwise be restored as a plausible wrong value).
+mass would otherwise be restored as a plausible wrong value). Before that, the file itself must be one we can
+trust (:mod:`estimatord.io.state_trust`): a regular file of our user that no one else can write, opened
+without blocking or following a link; with a key, also an HMAC-SHA256 that only the key's holder can make.
 
 :class:`InstanceLock` keeps a second daemon on the same state folder from running at all (``fcntl.flock`` on
 a lock file beside the state): two instances would fight over the bus as well as over the file. Even without
@@ -28,6 +30,35 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
+
+from estimatord.io.state_trust import (
+    StaleTemps,
+    UntrustedFile,
+    mac,
+    mac_matches,
+    read_state_key,
+    read_trusted,
+    remove_stale_temps,
+    temp_name,
+)
+
+__all__ = [
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "MAX_STATE_BYTES",
+    "AlreadyRunning",
+    "InstanceLock",
+    "LearnedState",
+    "LoadResult",
+    "StaleTemps",
+    "decode_state",
+    "encode_state",
+    "load_state",
+    "read_state_key",
+    "remove_stale_temps",
+    "save_state",
+    "widened",
+]
 
 FORMAT_NAME: Final = "estimatord-learned-state"
 FORMAT_VERSION: Final = 1
@@ -61,8 +92,17 @@ def _digest(payload: dict[str, Any]) -> str:
     return hashlib.sha256(canonical.encode()).hexdigest()
 
 
-def encode_state(state: LearnedState) -> bytes:
-    """The file's bytes: a JSON document with a format name, a version, the payload and its digest."""
+def _mac_input(doc: dict[str, Any]) -> bytes:
+    """What the HMAC covers: format, version and payload, canonically encoded."""
+    signed = {"format": doc.get("format"), "version": doc.get("version"), "payload": doc.get("payload")}
+    return json.dumps(signed, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
+
+
+def encode_state(state: LearnedState, *, key: bytes | None = None) -> bytes:
+    """The file's bytes: a JSON document with a format name, a version, the payload and its digest.
+
+    With ``key``, also ``hmac_sha256``: the HMAC-SHA256 of format, version and payload under that key.
+    """
     for name in ("mass_kg", "mass_std_kg", "saved_at_unix", "adapted_s"):
         if not math.isfinite(getattr(state, name)):
             raise ValueError(f"refusing to persist a non-finite {name}")
@@ -79,6 +119,8 @@ def encode_state(state: LearnedState) -> bytes:
         "payload": payload,
         "sha256": _digest(payload),
     }
+    if key is not None:
+        doc["hmac_sha256"] = mac(key, _mac_input(doc))
     return (json.dumps(doc, indent=1, sort_keys=True, allow_nan=False) + "\n").encode()
 
 
@@ -89,15 +131,19 @@ def decode_state(
     mass_min_kg: float,
     mass_max_kg: float,
     max_std_kg: float | None = None,
+    key: bytes | None = None,
 ) -> LoadResult:
     """Validate ``data`` completely; any doubt gives ``state=None`` with the reason. Never raises.
 
-    ``fingerprint=None`` skips the vehicle check (for inspection tools). The timestamp is reported, not used
-    to reject: the wall clock of a parked car is not trustworthy; the fingerprint and bounds are what make the
-    value safe to use, and the widened spread covers a payload change while parked.
+    ``fingerprint=None`` skips the vehicle check (for inspection tools). With ``key``, a document without a
+    valid HMAC under it is refused as not authentic (without a key an HMAC present is not checked).
+
+    The timestamp is reported, not used to reject: the wall clock of a parked car is not trustworthy; the
+    fingerprint and bounds are what make the value safe to use, and the widened spread covers a payload
+    change while parked.
     """
     try:
-        return _decode(data, fingerprint, mass_min_kg, mass_max_kg, max_std_kg)
+        return _decode(data, fingerprint, mass_min_kg, mass_max_kg, max_std_kg, key)
     except Exception as exc:  # the contract is "never raise": anything unforeseen is one more kind of corrupt
         return LoadResult(None, f"unreadable state ({type(exc).__name__}: {exc})")
 
@@ -108,10 +154,13 @@ def _decode(
     mass_min_kg: float,
     mass_max_kg: float,
     max_std_kg: float | None,
+    key: bytes | None,
 ) -> LoadResult:
     doc = _document(data)
     if isinstance(doc, str):
         return LoadResult(None, doc)
+    if key is not None and not mac_matches(key, _mac_input(doc), doc.get("hmac_sha256")):
+        return LoadResult(None, "state file is not authentic (no valid HMAC-SHA256 for the configured key)")
     return _payload(doc["payload"], fingerprint, mass_min_kg, mass_max_kg, max_std_kg)
 
 
@@ -205,37 +254,39 @@ def load_state(
     mass_min_kg: float,
     mass_max_kg: float,
     max_std_kg: float | None = None,
+    key: bytes | None = None,
 ) -> LoadResult:
-    """Read and validate the state file at ``path``. Never raises (an unreadable file is a ``problem``)."""
-    p = Path(path)
+    """Read and validate the state file at ``path``. Never raises (an unreadable file is a ``problem``).
+
+    Never blocks either: a FIFO, device, directory or symbolic link in its place, a file of another user or
+    one that group or others can write is refused with the reason (see :mod:`estimatord.io.state_trust`).
+    """
     try:
-        with p.open("rb") as f:
-            data = f.read(MAX_STATE_BYTES + 1)
-    except FileNotFoundError:
-        return LoadResult(None, None, missing=True)
-    except OSError as exc:
-        return LoadResult(None, f"cannot read state file {p}: {exc.strerror or exc}")
+        data = read_trusted(Path(path), "state file", MAX_STATE_BYTES)
+    except UntrustedFile as exc:
+        return LoadResult(None, None, missing=True) if exc.missing else LoadResult(None, str(exc))
     return decode_state(
         data,
         fingerprint=fingerprint,
         mass_min_kg=mass_min_kg,
         mass_max_kg=mass_max_kg,
         max_std_kg=max_std_kg,
+        key=key,
     )
 
 
-def save_state(path: str | Path, state: LearnedState) -> None:
+def save_state(path: str | Path, state: LearnedState, *, key: bytes | None = None) -> None:
     """Write ``state`` atomically to ``path`` (temp file in the same folder, fsync, rename, fsync folder).
 
-    Raises OSError (or ValueError for a non-finite value); the caller logs it and carries on: a failed save
-    must never stop the estimator.
+    With ``key``, the file carries an HMAC-SHA256 (see :func:`encode_state`). Raises OSError (or ValueError
+    for a non-finite value); the caller logs it and carries on: a failed save must never stop the estimator.
     """
     p = Path(path)
-    data = encode_state(state)
+    data = encode_state(state, key=key)
     folder = p.parent
     folder.mkdir(parents=True, exist_ok=True)
     # Unique per process and call: two writers never share a temporary file.
-    tmp = folder / f".{p.name}.{os.getpid()}.{time.monotonic_ns()}.tmp"
+    tmp = folder / temp_name(p, os.getpid(), time.monotonic_ns())
     fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o600)
     try:
         view = memoryview(data)

@@ -11,8 +11,15 @@ or garbled file raises :class:`LogFormatError` naming the file and the position 
 byte offset and frame index for binary ones) *after* every frame before that position has been yielded, so a
 caller keeps what it has read.
 
-A text file whose last line has no line end is truncated (every writer ends its lines); that line is reported,
-not parsed, because a cut data field would otherwise decode as a shorter frame.
+A text file may end without a line end: PEAK's tools write their TRC files so, and a writer cut off mid-line
+leaves one too. That last line is a line when it parses and its frame is whole: its data bytes agree with its
+length field (.asc, .trc, .csv), its last field is not cut short (.asc, .trc: a hex byte has two digits),
+and, in candump files, which have no length field, it is not shorter than the earlier frames of the same ID;
+else it is reported as truncated, because a cut data field would otherwise decode as a shorter frame. A last
+line without a frame must be one the format defines (blank, a comment, ASC's ``End TriggerBlock``).
+
+A path that is not a readable file (missing, a directory, no permission) raises :class:`LogOpenError`, an
+OSError whose text names the file.
 """
 
 from __future__ import annotations
@@ -20,18 +27,17 @@ from __future__ import annotations
 import gzip
 import io
 import os
+import stat
 import zlib
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, Final
 
 import can
-from can.io.asc import ASCReader
 from can.io.blf import BLFParseError, BLFReader
-from can.io.canutils import CanutilsLogReader
-from can.io.csv import CSVReader
-from can.io.trc import TRCReader
+
+from estimatord.io.log_lines import TEXT_READERS, LastLine, LineCounter
 
 #: Formats by suffix: (name, kind). "text" readers get a line-counting file, "binary" a byte-counting one.
 FORMATS: Final[dict[str, tuple[str, str]]] = {
@@ -55,6 +61,38 @@ class LogFormatError(Exception):
         self.problem = problem
         self.frames = frames
         super().__init__(f"{self.path}: {position}: {problem} ({frames} frames read before it)")
+
+
+class LogOpenError(OSError):
+    """A log path that cannot be read at all: missing, a directory, not readable. ``str()`` names the file."""
+
+    def __init__(self, path: str | Path, problem: str, err: int | None = None) -> None:
+        super().__init__(err, problem, str(path))
+        self.path = str(path)
+        self.problem = problem
+
+    def __str__(self) -> str:
+        return f"{self.path}: {self.problem}"
+
+
+def check_log_file(path: str | Path) -> int:
+    """The size of the log file at ``path``; :class:`LogOpenError` when it is not one that can be read."""
+    p = Path(path)
+    try:
+        st = os.stat(p)
+    except FileNotFoundError as exc:
+        raise LogOpenError(p, "no such file", exc.errno) from None
+    except OSError as exc:
+        raise LogOpenError(p, f"cannot read: {exc.strerror or exc}", exc.errno) from None
+    if stat.S_ISDIR(st.st_mode):
+        raise LogOpenError(p, "is a directory, not a log file")
+    if stat.S_ISREG(st.st_mode):
+        # Readable? (a FIFO is not opened here: opening it would wait for, or disturb, its writer)
+        try:
+            os.close(os.open(p, os.O_RDONLY | os.O_CLOEXEC))
+        except OSError as exc:
+            raise LogOpenError(p, f"cannot read: {exc.strerror or exc}", exc.errno) from None
+    return st.st_size
 
 
 def log_format(path: str | Path) -> tuple[str, str, bool]:
@@ -117,66 +155,6 @@ class _CountingBinary(io.RawIOBase):
         super().close()
 
 
-class _LineCounter:
-    """A text file for python-can's text readers that counts lines and refuses an unterminated last line."""
-
-    def __init__(self, f: IO[str], binary: _CountingBinary) -> None:
-        self._f = f
-        self.binary = binary
-        self.line = 0
-        self.truncated_line: int | None = None
-        self.closed = False
-
-    def __iter__(self) -> _LineCounter:
-        return self
-
-    def __next__(self) -> str:
-        line = self._f.readline()
-        if not line:
-            raise StopIteration
-        self.line += 1
-        if not line.endswith("\n"):
-            # The writer was cut off mid-line: do not let the reader parse half a frame.
-            self.truncated_line = self.line
-            raise StopIteration
-        return line
-
-    def readline(self) -> str:
-        try:
-            return next(self)
-        except StopIteration:
-            return ""
-
-    def close(self) -> None:
-        self.closed = True
-        self._f.close()
-
-    def __enter__(self) -> _LineCounter:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-
-class _StrictTRCReader(TRCReader):
-    """python-can's TRC reader, but a line it cannot parse is an error rather than a warning."""
-
-    def _parse_line(self, line: str) -> can.Message | None:
-        cols = tuple(line.split(maxsplit=self._num_columns))
-        try:
-            return self._parse_cols(cols)
-        except IndexError:
-            raise ValueError(f"cannot parse message line {line.strip()[:60]!r}") from None
-
-
-_TEXT_READERS: Final[dict[str, Callable[[Any], Any]]] = {
-    "candump": CanutilsLogReader,
-    "asc": ASCReader,
-    "trc": _StrictTRCReader,
-    "csv": CSVReader,
-}
-
-
 # ---------------------------------------------------------------------------------------------------------
 # Reading
 # ---------------------------------------------------------------------------------------------------------
@@ -200,13 +178,14 @@ class LogReader:
 
     ``progress`` is updated as frames are read. Raises :class:`LogFormatError` for a truncated or garbled
     file at the point where reading stops (frames before it have been yielded), ValueError for an unknown
-    suffix, OSError when the file cannot be opened, ImportError for .mf4 without asammdf.
+    suffix, :class:`LogOpenError` (an OSError) when the path is not a readable file, ImportError for .mf4
+    without asammdf.
     """
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.format, self.kind, self.gzip = log_format(self.path)
-        self.progress = LogProgress(bytes_total=os.path.getsize(self.path))
+        self.progress = LogProgress(bytes_total=check_log_file(self.path))
 
     def __iter__(self) -> Iterator[can.Message]:
         if self.kind == "text":
@@ -226,13 +205,15 @@ class LogReader:
         raw = _CountingBinary(open(self.path, "rb"))  # noqa: SIM115 (closed by the reader below)
         stream: IO[bytes] = gzip.GzipFile(fileobj=raw, mode="rb") if self.gzip else raw  # type: ignore[assignment]
         text = io.TextIOWrapper(stream, encoding="utf-8", errors="strict", newline=None)
-        counter = _LineCounter(text, raw)
+        counter = LineCounter(text)
         prog = self.progress
-        reader: Any = None
+        last = LastLine(self.format)
         try:
             try:
-                reader = _TEXT_READERS[self.format](counter)
-                for msg in reader:
+                for msg in TEXT_READERS[self.format](counter):
+                    if counter.unterminated_line is not None:
+                        self._check_last_frame(counter, last, msg)
+                    last.remember(msg)
                     prog.frames += 1
                     prog.bytes_read = raw.pos
                     yield msg
@@ -247,14 +228,32 @@ class LogReader:
             ) as exc:
                 # python-can's parsers raise bare ValueErrors etc.; say where. EOFError/OSError: a cut .gz.
                 where = f"line {counter.line}" if counter.line else "header"
+                if counter.unterminated_line is not None:
+                    problem = (
+                        f"truncated: the last line has no line end and does not parse ({_describe(exc)})"
+                    )
+                    raise self._error(where, problem) from None
                 raise self._error(where, f"garbled {self.format} line: {_describe(exc)}") from None
-            if counter.truncated_line is not None:
-                raise self._error(
-                    f"line {counter.truncated_line}", "truncated: the last line has no line end"
-                )
+            end = counter.unterminated_text
+            if (
+                counter.unterminated_line is not None
+                and not last.gave_frame
+                and not last.is_non_frame_line(end)
+            ):
+                problem = "truncated: the last line has no line end and holds no frame"
+                raise self._error(f"line {counter.unterminated_line}", problem)
             prog.bytes_read = prog.bytes_total
         finally:
             counter.close()
+
+    def _check_last_frame(self, counter: LineCounter, last: LastLine, msg: can.Message) -> None:
+        """The frame of an unterminated last line must be whole (module docstring)."""
+        last.gave_frame = True
+        why = last.cut_short(counter.unterminated_text, msg)
+        if why is not None:
+            raise self._error(
+                f"line {counter.unterminated_line}", f"truncated: the last line has no line end and {why}"
+            )
 
     def _read_blf(self) -> Iterator[can.Message]:
         raw = _CountingBinary(open(self.path, "rb"))  # noqa: SIM115

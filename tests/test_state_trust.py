@@ -118,6 +118,8 @@ def test_stale_temporaries_are_removed_and_reported(tmp_path: Path) -> None:
     own = tmp_path / f".state.json.{os.getpid()}.7.tmp"  # our pid from before a reboot: we are only starting
     live = tmp_path / f".state.json.{os.getppid()}.3.tmp"  # a living writer may be about to rename it
     other = tmp_path / f".other.json.{dead_pid}.1.tmp"
+    absurd = tmp_path / f".state.json.{10**30}.1.tmp"  # os.kill would overflow on this pid
+    stale.append(absurd)
     for f in [*stale, own, live, other]:
         f.write_bytes(b"{")
     res = remove_stale_temps(p)

@@ -30,6 +30,8 @@ OPEN_FLAGS: Final = os.O_RDONLY | os.O_NONBLOCK | os.O_NOFOLLOW | os.O_CLOEXEC
 #: A key shorter than this is a mistake (an empty or placeholder file), not a secret.
 MIN_KEY_BYTES: Final = 16
 MAX_KEY_BYTES: Final = 4096
+#: The largest pid Linux can hand out (``/proc/sys/kernel/pid_max`` is at most 2**22).
+_PID_MAX: Final = 2**22
 
 
 class UntrustedFile(Exception):
@@ -151,6 +153,8 @@ def temp_name(path: Path, pid: int, ns: int) -> str:
 def _writer_alive(pid: int) -> bool:
     if pid == os.getpid():
         return False  # at start nothing of ours is being written: a file with our pid is from before a reboot
+    if not 0 < pid <= _PID_MAX:
+        return False  # no process has such a pid (and os.kill(0, ...) would mean our process group)
     try:
         os.kill(pid, 0)
     except ProcessLookupError:

@@ -11,10 +11,9 @@ One asyncio event loop, no busy threads; its clock is the daemon's only time sou
 - Side tasks (:mod:`estimatord.daemon_monitor`, :mod:`estimatord.persistence`): watchdog pings (only while
   ticks progress), the periodic summary, saving the learned mass every ``state.save_interval_s``.
 
-Start (``estimatord run``, :func:`estimatord.commands.run.main_run`): instance lock, state restored (only
-when the fingerprint matches and the value is sane, spread widened), jitted code warmed up, then READY.
-Stop: SIGTERM or SIGINT → STOPPING, a last status frame saying so, the state saved, exit 0 within a second.
-Exit statuses: :mod:`estimatord.daemon_options`.
+Start (:func:`estimatord.commands.run.main_run`): instance lock, stale temporary state files removed, state
+restored (only when it belongs to this vehicle and is sane, spread widened), jitted code warmed up, READY.
+Stop: SIGTERM or SIGINT → STOPPING, a last status frame, state saved, exit 0 (:mod:`.daemon_options`).
 """
 
 from __future__ import annotations
@@ -124,7 +123,7 @@ class Daemon:
 
     @property
     def state_path(self) -> Path:
-        return self.options.state_file if self.options.state_file is not None else self.config.state_path
+        return self.config.state_path if self.options.state_file is None else self.options.state_file
 
     def _open_bus(self) -> can.BusABC:
         filters = self.decoder.can_filters
@@ -134,6 +133,7 @@ class Daemon:
 
     def restore_state(self) -> None:
         """Seed the estimator from the persisted state if it belongs to this vehicle and is sane."""
+        self.state.remove_stale_temps()
         self.health.restored = self.state.restore()
         self.health.state_restore_failed = self.state.restore_failed
 
@@ -380,7 +380,6 @@ class Daemon:
     def _on_frame(self, msg: can.Message, now: float) -> None:
         self.decoder.decode(msg, now)
 
-    # ------------------------------------------------------------------------------------------- health --
     def _on_link_state(self, state: LinkState, reason: str) -> None:
         self.health.link = state
         if state is LinkState.CLOSED:

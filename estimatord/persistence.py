@@ -11,6 +11,7 @@ from typing import Any
 
 from estimatord.config import Config
 from estimatord.io.state import LearnedState, load_state, save_state, widened
+from estimatord.io.state_trust import remove_stale_temps
 from estimatord.pipeline import TickPipeline
 
 
@@ -34,6 +35,15 @@ class StateKeeper:
         self._wall_clock = wall_clock
         self._last_saved: tuple[float, float] | None = None
         self.restore_failed = False
+
+    def remove_stale_temps(self) -> None:
+        """Temporary files of saves that a killed daemon left beside the state file: removed, and said so.
+        Call with the instance lock held (another daemon's save in progress is not stale)."""
+        res = remove_stale_temps(self.path)
+        for p in res.removed:
+            self.log.info("state_temp_removed", path=str(p))
+        for p, why in res.failed:
+            self.log.warning("state_temp_cleanup_failed", path=str(p), problem=why)
 
     def restore(self) -> bool:
         """Seed the estimator from the persisted state; True if it was restored."""

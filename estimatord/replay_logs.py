@@ -269,9 +269,17 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
         load_config(args.config)  # validate once here, so a bad configuration is one message, not N
     except ConfigError as exc:
         return report_config_error(exc, "estimatord replay", status=EXIT_USAGE, stream=err)
-    missing = [str(p) for p in logs if not p.is_file()]
-    if missing:
-        print(f"estimatord replay: no such file: {', '.join(missing)}", file=err)
+    from estimatord.io.logs import LogOpenError, check_log_file
+
+    unusable = []
+    for p in logs:
+        try:
+            check_log_file(p)
+        except LogOpenError as exc:
+            unusable.append(str(exc))  # names the file: "no such file", "is a directory", "cannot read"
+    if unusable:
+        for problem in unusable:
+            print(f"estimatord replay: {problem}", file=err)
         return EXIT_USAGE
     many = len(logs) > 1
     out_s = str(args.out)

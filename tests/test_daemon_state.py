@@ -217,3 +217,18 @@ def test_door_opening_at_standstill_makes_the_mass_suspect(cfg: Config, tmp_path
     std_before = frames(run, "mass")[0]["std"]
     assert ev[0]["std_kg"] > std_before  # widened again
     assert frames(run, "mass")[-1]["restored"] == 1.0
+
+
+def test_stale_temporary_files_are_removed_at_start_and_said_so(cfg: Config, tmp_path: Path) -> None:
+    """A daemon killed during a save leaves its temporary file; the next start removes it and logs it."""
+    from estimatord.io.state_trust import temp_name
+
+    p = tmp_path / "state.json"
+    save_state(p, _state(cfg))
+    stale = tmp_path / temp_name(p, 2**22 + 1, 123)  # a pid above Linux's limit: its writer is gone
+    stale.write_bytes(b"half a state")
+    run = run_daemon(cfg, p, 0.3)
+    assert run.rc == EXIT_OK
+    assert not stale.exists()
+    assert [e["path"] for e in named(run, "state_temp_removed")] == [str(stale)]
+    assert named(run, "state_restored")  # the real state file was left alone and restored

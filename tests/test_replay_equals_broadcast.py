@@ -70,7 +70,6 @@ def _live(cfg: Config, frames: list[can.Message], state: Path) -> LiveRun:
         return can.Bus(interface="virtual", channel=channel)
 
     async def main() -> None:
-        loop = asyncio.get_running_loop()
         opts = DaemonOptions(
             state_file=state,
             duration_s=LEAD_S + DRIVE_S + 5.0,
@@ -83,53 +82,11 @@ def _live(cfg: Config, frames: list[can.Message], state: Path) -> LiveRun:
         player = can.Bus(interface="virtual", channel=channel)
         dec = OutputDecoder(cfg)
         out_ids = {cfg.messages[f.message].frame_id for f in cfg.outputs.values()}
-        dt = d.dt
 
-        async def play() -> None:
-            await d.ready_event.wait()
-            run.t0 = d.ticker.started_at
-            first = frames[0].timestamp
-            for msg in frames:
-                r = msg.timestamp - first
-                if GAP_S[0] <= r < GAP_S[1]:
-                    continue
-                if r >= OUTAGE_AT_S and not run_outage_done[0]:
-                    await _outage(d, outage)
-                    run_outage_done[0] = True
-                # Whole milliseconds, half a millisecond off the tick grid: no frame ties with a tick.
-                when = run.t0 + LEAD_S + 0.0005 + round(r, 3)
-                if when > loop.time():
-                    await asyncio.sleep(when - loop.time())
-                sent = can.Message(
-                    timestamp=loop.time(),
-                    arbitration_id=msg.arbitration_id,
-                    is_extended_id=msg.is_extended_id,
-                    data=msg.data,
-                )
-                player.send(sent)
-                run.received.append(sent)
-
-        run_outage_done = [False]
-
-        async def listen_each_tick() -> None:
-            await d.ready_event.wait()
-            k = 0
-            while True:
-                # Half a tick after tick k: the frames it sent are on the bus.
-                await asyncio.sleep(max(0.0, d.ticker.started_at + (k + 0.5) * dt - loop.time()))
-                while (m := listen.recv(0)) is not None:
-                    if m.arbitration_id not in out_ids:
-                        continue  # the player's input frames
-                    role = dec.decode(m, now=loop.time())
-                    assert role is not None, "the daemon sent a frame that fails its own checks"
-                    vals = dec.latest(role, now=loop.time())
-                    assert vals is not None
-                    run.outputs.append((k, role, vals))
-                while player.recv(0) is not None:
-                    pass
-                k += 1
-
-        side = [asyncio.create_task(play()), asyncio.create_task(listen_each_tick())]
+        side = [
+            asyncio.create_task(_play(d, frames, player, outage, run)),
+            asyncio.create_task(_listen_each_tick(d, listen, player, dec, out_ids, run)),
+        ]
         try:
             assert await d.run() == 0
         finally:
@@ -145,6 +102,63 @@ def _live(cfg: Config, frames: list[can.Message], state: Path) -> LiveRun:
     run_virtual(main())
     run.events = [json.loads(x) for x in buf.getvalue().splitlines() if x.startswith("{")]
     return run
+
+
+async def _play(
+    d: Daemon, frames: list[can.Message], player: can.BusABC, outage: list[bool], run: LiveRun
+) -> None:
+    """The recorded drive from the moment the daemon is READY, LEAD_S after its first tick."""
+    loop = asyncio.get_running_loop()
+    await d.ready_event.wait()
+    run.t0 = d.ticker.started_at
+    first = frames[0].timestamp
+    outage_done = False
+    for msg in frames:
+        r = msg.timestamp - first
+        if GAP_S[0] <= r < GAP_S[1]:
+            continue
+        if r >= OUTAGE_AT_S and not outage_done:
+            await _outage(d, outage)
+            outage_done = True
+        # Whole milliseconds, half a millisecond off the tick grid: no frame ties with a tick.
+        when = run.t0 + LEAD_S + 0.0005 + round(r, 3)
+        if when > loop.time():
+            await asyncio.sleep(when - loop.time())
+        sent = can.Message(
+            timestamp=loop.time(),
+            arbitration_id=msg.arbitration_id,
+            is_extended_id=msg.is_extended_id,
+            data=msg.data,
+        )
+        player.send(sent)
+        run.received.append(sent)
+
+
+async def _listen_each_tick(
+    d: Daemon,
+    listen: can.BusABC,
+    player: can.BusABC,
+    dec: OutputDecoder,
+    out_ids: set[int],
+    run: LiveRun,
+) -> None:
+    """Every output frame, read half a tick after the tick that sent it, as a display decodes it."""
+    loop = asyncio.get_running_loop()
+    await d.ready_event.wait()
+    k = 0
+    while True:
+        await asyncio.sleep(max(0.0, d.ticker.started_at + (k + 0.5) * d.dt - loop.time()))
+        while (m := listen.recv(0)) is not None:
+            if m.arbitration_id not in out_ids:
+                continue  # the player's input frames
+            role = dec.decode(m, now=loop.time())
+            assert role is not None, "the daemon sent a frame that fails its own checks"
+            vals = dec.latest(role, now=loop.time())
+            assert vals is not None
+            run.outputs.append((k, role, vals))
+        while player.recv(0) is not None:
+            pass
+        k += 1
 
 
 async def _outage(d: Daemon, outage: list[bool]) -> None:

@@ -238,7 +238,9 @@ def test_tick_stamping_equals_a_receiver_that_drains_once_per_tick(
     assert _equal_nan(res.rows, np.array(rows))
 
 
-def test_a_directory_given_as_a_log_is_named_as_one(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_directory_given_as_a_log_is_named_as_one(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     d = tmp_path / "drive.log"
     d.mkdir()
     assert cli_main(["replay", str(d), "--out", str(tmp_path / "e.csv")]) == 2

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from core_plant import simulate
 
-from estimatord.commands.replay import read_signals
 from estimatord.core.resample import resample, tick_times
+from estimatord.signals_table import read_signals
 from estimatord.vocab.types import IN_AX, IN_DRIVE_FORCE, IN_GEAR, IN_V, N_INPUTS, OUTPUT_COLUMNS
 
 

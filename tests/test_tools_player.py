@@ -33,7 +33,7 @@ def _table(path: Path, n: int = 300) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_signals_table_frames_decode_to_the_table(config: Config, tmp_path: Path) -> None:
-    from estimatord.commands.replay import read_signals
+    from estimatord.signals_table import read_signals
 
     p = tmp_path / "sig.csv"
     t, v = _table(p)

@@ -14,19 +14,15 @@ Without ``--config`` the reference vehicle's embedded default configuration is u
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
-import math
 import sys
 from pathlib import Path
-from typing import TextIO
-
-import numpy as np
 
 from estimatord.core.estimator import Estimator
 from estimatord.core.resample import resample
 from estimatord.estimates_csv import write_estimates_csv
-from estimatord.vocab.types import ESTIMATORS, INPUT_INDEX, N_INPUTS
+from estimatord.signals_table import read_signals_file
+from estimatord.vocab.types import ESTIMATORS
 
 MAX_REPORTED_LINES = 5
 
@@ -46,78 +42,6 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
 
     add_log_arguments(p)
     p.set_defaults(func=run)
-
-
-@dataclasses.dataclass
-class SignalTable:
-    t: np.ndarray
-    x: np.ndarray  # [T, N_INPUTS], NaN where empty/invalid/absent
-    available: np.ndarray  # bool [N_INPUTS]: the columns present
-    dropped_lines: list[int]  # rows dropped (bad or non-increasing timestamp)
-    bad_cell_lines: list[int]  # rows kept with one or more unusable cells (-> NaN)
-    unknown_columns: list[str]
-
-
-def _parse(cell: str) -> float | None:
-    """A number, NaN for an empty cell, None for something that is not a number."""
-    s = cell.strip()
-    if s == "":
-        return math.nan
-    try:
-        return float(s)
-    except ValueError:
-        return None
-
-
-def read_signals(fh: TextIO) -> SignalTable:
-    """Parse a signals CSV (see the module docstring). Raises ValueError only if the header is unusable."""
-    reader = csv.reader(fh)
-    try:
-        header = [h.strip() for h in next(reader)]
-    except StopIteration:
-        raise ValueError("empty file: no header") from None
-    if "t_s" not in header or "v_mps" not in header:
-        raise ValueError("header must have the columns t_s and v_mps")
-    t_col = header.index("t_s")
-    cols: list[tuple[int, int]] = []  # (csv column, input index)
-    unknown: list[str] = []
-    for ci, name in enumerate(header):
-        if name == "t_s":
-            continue
-        if name in INPUT_INDEX:
-            cols.append((ci, INPUT_INDEX[name]))
-        else:
-            unknown.append(name)
-    available = np.zeros(N_INPUTS, dtype=bool)
-    for _, ii in cols:
-        available[ii] = True
-    ts: list[float] = []
-    rows: list[np.ndarray] = []
-    dropped: list[int] = []
-    bad: list[int] = []
-    last_t = -math.inf
-    for lineno, rec in enumerate(reader, start=2):
-        if not rec or all(not c.strip() for c in rec):
-            continue
-        tv = _parse(rec[t_col]) if t_col < len(rec) else None
-        if tv is None or not math.isfinite(tv) or tv <= last_t:
-            dropped.append(lineno)
-            continue
-        row = np.full(N_INPUTS, np.nan)
-        row_bad = len(rec) != len(header)
-        for ci, ii in cols:
-            val = _parse(rec[ci]) if ci < len(rec) else math.nan
-            if val is None or math.isinf(val):
-                row_bad = True
-                val = math.nan
-            row[ii] = val
-        if row_bad:
-            bad.append(lineno)
-        last_t = tv
-        ts.append(tv)
-        rows.append(row)
-    x = np.vstack(rows) if rows else np.zeros((0, N_INPUTS))
-    return SignalTable(np.asarray(ts), x, available, dropped, bad, unknown)
 
 
 def _lines(lines: list[int]) -> str:
@@ -145,11 +69,8 @@ def run(args: argparse.Namespace) -> int:
     est_settings = cfg.estimator
     if args.estimator is not None:
         est_settings = dataclasses.replace(est_settings, method=args.estimator)
-    try:
-        with open(args.signals, newline="", encoding="utf-8") as fh:
-            table = read_signals(fh)
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        print(f"estimatord replay: {args.signals}: {exc}", file=sys.stderr)
+    table = read_signals_file(args.signals, "estimatord replay")
+    if table is None:
         return 2
     if table.unknown_columns:
         print(

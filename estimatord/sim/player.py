@@ -141,8 +141,8 @@ def signals_to_frames(config: Any, t: np.ndarray, x: np.ndarray) -> Iterable[can
 
 def play_signals_table(args: argparse.Namespace) -> int:
     """``simulate --bus --signals FILE.csv``."""
-    from estimatord.commands.replay import read_signals
     from estimatord.config import ConfigError, load_config, report_config_error
+    from estimatord.signals_table import read_signals_file
 
     problem = _check_scale(args)
     if problem:
@@ -152,11 +152,8 @@ def play_signals_table(args: argparse.Namespace) -> int:
         config = load_config(args.config)
     except ConfigError as exc:
         return report_config_error(exc, "estimatord simulate")
-    try:
-        with open(args.signals, newline="", encoding="utf-8") as fh:
-            table = read_signals(fh)
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        print(f"estimatord simulate: {args.signals}: {exc}", file=sys.stderr)
+    table = read_signals_file(args.signals, "estimatord simulate")
+    if table is None:
         return 2
     if len(table.t) < 2:
         print(f"estimatord simulate: {args.signals}: fewer than two usable rows", file=sys.stderr)

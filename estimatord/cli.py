@@ -17,6 +17,7 @@ SUBCOMMANDS: dict[str, str] = {
     "simulate": "simulate",
     "display": "display",
     "bench": "bench",
+    "warm-cache": "warm_cache",
 }
 
 

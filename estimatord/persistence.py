@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from estimatord.config import Config
-from estimatord.io.state import LearnedState, load_state, save_state, widened
+from estimatord.io.state import LearnedState, load_state, save_state
 from estimatord.io.state_trust import remove_stale_temps
 from estimatord.pipeline import TickPipeline
 
@@ -62,9 +62,8 @@ class StateKeeper:
             self.restore_failed = True
             self.log.warning("state_ignored", path=str(self.path), problem=res.problem)
             return False
-        # The core widens the spread by output.restored_std_widen_kg itself (the load may have changed).
-        mass, std = widened(res.state, self.config.output.restored_std_widen_kg)
-        self.pipeline.restore(res.state.mass_kg, res.state.mass_std_kg, res.state.adapted_s)
+        # The core widens the spread by output.restored_std_widen_kg (the load may have changed).
+        mass, std = self.pipeline.restore(res.state.mass_kg, res.state.mass_std_kg, res.state.adapted_s)
         self._last_saved = (res.state.mass_kg, res.state.mass_std_kg)
         self.log.info(
             "state_restored",

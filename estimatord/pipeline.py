@@ -113,11 +113,15 @@ class TickPipeline:
         self._prev_ign = math.nan
 
     # ----------------------------------------------------------------------------------------- restore --
-    def restore(self, mass_kg: float, mass_std_kg: float, adapted_total_s: float = 0.0) -> None:
-        """Seed from the persisted state (the daemon's start): the mass on the bus is "restored"."""
-        self.estimator.restore(mass_kg, mass_std_kg)
+    def restore(
+        self, mass_kg: float, mass_std_kg: float, adapted_total_s: float = 0.0
+    ) -> tuple[float, float]:
+        """Seed from the persisted state (the daemon's start): the mass on the bus is "restored". Returns
+        the (mass, widened spread) the estimator now carries."""
+        seeded = self.estimator.restore(mass_kg, mass_std_kg)
         self.restored = True
         self.adapted_total_s = adapted_total_s
+        return seeded
 
     # ------------------------------------------------------------------------------------ live, per tick --
     def tick(self, now: float) -> TickResult:
@@ -176,9 +180,7 @@ class TickPipeline:
         if not (math.isfinite(mass) and math.isfinite(std)):
             return None
         v = self.config.vehicle
-        mass = min(max(mass, v.mass_min_kg), v.mass_max_kg)
-        new_std = math.hypot(std, self.config.output.restored_std_widen_kg)
-        self.estimator.restore(mass, std)
+        mass, new_std = self.estimator.restore(min(max(mass, v.mass_min_kg), v.mass_max_kg), std)
         self.restored = True
         self.adapted_this_drive_s = 0.0
         return TickEvent("mass_suspect", reason=trigger, mass_kg=mass, std_kg=new_std)

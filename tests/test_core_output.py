@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 
 import numpy as np
 import pytest
@@ -200,3 +201,17 @@ def test_valid_persists_through_short_pauses_then_held() -> None:
     assert np.all(out[last + n + 1 :, 4] == EstimateStatus.HELD)
     assert len(out) - (last + n) > 1000  # the HELD part is really there
     assert np.all(out[last:, 0] == out[last, 0])
+
+
+def test_restore_returns_the_seeded_mass_with_its_spread_widened_in_quadrature() -> None:
+    """The one place the restored spread is computed: the core; callers log what it returns."""
+    from estimatord.config import load_config
+    from estimatord.core.estimator import Estimator
+
+    cfg = load_config(None)
+    e = Estimator(cfg.vehicle, cfg.estimator, cfg.supervisor, cfg.output, cfg.available)
+    mass, std = e.restore(2100.0, 30.0)
+    assert mass == 2100.0
+    assert std == pytest.approx(math.hypot(30.0, cfg.output.restored_std_widen_kg))
+    row = e.step(np.full(len(cfg.available), np.nan))
+    assert row[1] == pytest.approx(std)  # what the estimator publishes next is what it returned

@@ -21,7 +21,6 @@ from estimatord.io.state import (
     encode_state,
     load_state,
     save_state,
-    widened,
 )
 
 FP = "a" * 64
@@ -143,11 +142,6 @@ def test_unreadable_path_is_a_problem_not_an_exception(tmp_path: Path) -> None:
     d.mkdir()
     res = load_state(d, fingerprint=FP, **BOUNDS)
     assert res.state is None and res.problem and not res.missing
-
-
-def test_widen_in_quadrature() -> None:
-    m, s = widened(_state(std=30.0), 40.0)
-    assert m == 1834.5 and s == pytest.approx(50.0)
 
 
 def test_overwrite_keeps_old_file_until_rename(tmp_path: Path) -> None:

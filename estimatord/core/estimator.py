@@ -12,6 +12,8 @@ but its (reused) output row. ``run`` continues from the current state, so ``run`
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
@@ -79,9 +81,10 @@ class Estimator:
         run(self._st, self._pr, xs, outs, self._work)
         return outs
 
-    def restore(self, mass_kg: float, mass_std_kg: float) -> None:
+    def restore(self, mass_kg: float, mass_std_kg: float) -> tuple[float, float]:
         """Seed with a persisted mass (bounds-checked). Its spread is widened by ``restored_std_widen_kg``;
-        the mass status is CONVERGING ("restored, not yet confirmed") until adaptation confirms it."""
+        the mass status is CONVERGING ("restored, not yet confirmed") until adaptation confirms it.
+        Returns the (mass, spread) the estimator now carries: the one place the widening is computed."""
         if not (np.isfinite(mass_kg) and np.isfinite(mass_std_kg) and mass_std_kg >= 0.0):
             raise ValueError("restore: mass and std must be finite, std >= 0")
         if not (self.vehicle.mass_min_kg <= mass_kg <= self.vehicle.mass_max_kg):
@@ -89,6 +92,7 @@ class Estimator:
                 f"restore: {mass_kg:.0f} kg outside [{self.vehicle.mass_min_kg}, {self.vehicle.mass_max_kg}]"
             )
         restore(self._st, self._pr, float(mass_kg), float(mass_std_kg))
+        return float(self._st[L.S_KM]), math.sqrt(float(self._st[L.S_KP]))
 
     def trusted_mass(self) -> tuple[float, float] | None:
         """The last mass (kg, std kg) that was VALID (or restored), to persist; None if there is none."""

@@ -57,7 +57,6 @@ __all__ = [
     "read_state_key",
     "remove_stale_temps",
     "save_state",
-    "widened",
 ]
 
 FORMAT_NAME: Final = "estimatord-learned-state"
@@ -311,14 +310,6 @@ def save_state(path: str | Path, state: LearnedState, *, key: bytes | None = Non
         os.fsync(dfd)
     finally:
         os.close(dfd)
-
-
-def widened(state: LearnedState, widen_kg: float) -> tuple[float, float]:
-    """The (mass, spread) to seed the estimator with: the spread grows in quadrature by ``widen_kg``.
-
-    Payload may have changed while the car was parked; the restored value is a prior, not a measurement.
-    """
-    return state.mass_kg, math.hypot(state.mass_std_kg, widen_kg)
 
 
 class AlreadyRunning(RuntimeError):

@@ -83,9 +83,8 @@ class Broadcaster:
         self, role: str, est: Estimate, health: StatusHealth, now: float, probe: bool = False
     ) -> can.Message | None:
         try:
-            msg: can.Message | None
             if role == "mass":
-                msg = self.packer.pack(
+                return self.packer.pack(
                     "mass",
                     {
                         "value": est.mass_kg,
@@ -95,9 +94,8 @@ class Broadcaster:
                     },
                     now,
                 )
-                return msg
             if role == "gradient":
-                msg = self.packer.pack(
+                return self.packer.pack(
                     "gradient",
                     {
                         "value": est.gradient_pct,
@@ -106,7 +104,6 @@ class Broadcaster:
                     },
                     now,
                 )
-                return msg
             if role == "status":
                 return self._pack_status(est, health, now, probe)
         except Exception as exc:  # never let a packing bug stop the loop; never send a half-built frame

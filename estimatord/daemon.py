@@ -87,8 +87,6 @@ class Daemon:
         self.frame_faults = LogOnce(self.log, "daemon_fault")  # packing, tick, state-save failures
         self.input_faults = InputFaultLog(self.decoder, self.log)
         self.estimate = NO_ESTIMATE
-        self.inputs = np.full(N_INPUTS, np.nan)
-        self.sim_time_s = 0.0
         self.stop_reason: str | None = None
         self._stop = asyncio.Event()
         #: Set when READY has been sent (warm-up done, loop about to tick): the demo starts its drive then.
@@ -322,9 +320,7 @@ class Daemon:
     def _step(self, now: float) -> None:
         self.bus.poll()  # the frames queued since the last tick, stamped with this tick's time
         result = self.pipeline.tick(now)
-        self.inputs = result.inputs
         self.estimate = result.estimate
-        self.sim_time_s += self.dt
         self._track(result.inputs, result.estimate, result.events)
         self.broadcaster.send_due(now, result.estimate, self._status_health())
 
@@ -340,7 +336,6 @@ class Daemon:
         """State changes worth an event; the restored flag and door/ignition edges come from the pipeline."""
         p = self.pipeline
         self.health.restored = p.restored
-        self.health.adapted_this_drive_s = p.adapted_this_drive_s
         for ev in events:
             if ev.kind == "restored_confirmed":
                 self.log.info("restored_mass_confirmed", mass_kg=round(est.mass_kg, 1))

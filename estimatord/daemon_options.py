@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final
 
@@ -61,6 +61,4 @@ class Health:
     link: LinkState = LinkState.CONNECTING
     state_restore_failed: bool = False
     restored: bool = False  # the mass on the bus is a prior from before, not confirmed this drive
-    adapted_this_drive_s: float = 0.0
     invalid_inputs: tuple[str, ...] = ()
-    counters: dict[str, int] = field(default_factory=dict)

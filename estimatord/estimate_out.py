@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from estimatord.vocab.estimate import E_MASS, E_MASS_STATUS, E_REASONS, N_ESTIMATE, Estimate
+from estimatord.vocab.estimate import E_GRAD_STATUS, E_MASS, E_MASS_STATUS, E_REASONS, N_ESTIMATE
 from estimatord.vocab.types import EstimateStatus, Reason
 
 _KNOWN = np.array(sorted(int(s) for s in EstimateStatus), dtype=float)
@@ -45,7 +45,7 @@ class EstimateBuilder:
         reasons = out[:, E_REASONS]
         out[:, E_REASONS] = np.where(np.isfinite(reasons), reasons, 0.0)
         out[:, E_MASS_STATUS] = status_or_fault(core_mass)
-        out[:, E_MASS_STATUS + 1] = status_or_fault(out[:, E_MASS_STATUS + 1])
+        out[:, E_GRAD_STATUS] = status_or_fault(out[:, E_GRAD_STATUS])
         # The last usable core mass status at or before each tick (carried in from the previous call).
         usable = np.isin(core_mass, _USABLE)
         idx = np.where(usable, np.arange(len(out)), -1)
@@ -61,7 +61,3 @@ class EstimateBuilder:
         if len(out):
             self.last_usable_mass_status = float(last[-1])
         return out
-
-    def estimate(self, row: np.ndarray, restored: bool, inputs_timed_out: bool) -> Estimate:
-        """One tick: the published :class:`Estimate` of the core's ``row``."""
-        return Estimate.from_row(self.decide(row)[0], restored, inputs_timed_out)

@@ -137,8 +137,7 @@ class TickPipeline:
             if ev is not None:
                 events.append(ev)
         published = self.builder.decide(row)[0]
-        timed_out = bool(np.any(self._available & ~np.isfinite(inputs)))
-        est = Estimate.from_row(published, self.restored, timed_out)
+        est = Estimate.from_row(published, self.restored, bool(self.inputs_timed_out(inputs)[0]))
         return TickResult(inputs, published, est, events)
 
     def inputs_timed_out(self, inputs: np.ndarray) -> np.ndarray:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -77,7 +76,6 @@ class Ticker:
         self,
         period_s: float,
         *,
-        clock: Callable[[], float] | None = None,
         window: int = 4096,
         catch_up: int = 0,
     ) -> None:
@@ -88,7 +86,7 @@ class Ticker:
         #: production loop; a time-scaled run (period shorter than the event loop's ~1 ms timer granularity)
         #: catches up so that estimator time stays locked to wall time × scale.
         self.catch_up = int(catch_up)
-        self._clock = clock if clock is not None else _loop_time
+        self._clock = _loop_time
         self._start: float | None = None
         self._n = 0
         self.ticks = 0

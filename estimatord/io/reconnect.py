@@ -161,7 +161,6 @@ class ManagedBus:
         self._raw: socket.socket | None = None
         self._stopped = False
         self.up_event = asyncio.Event()
-        self.last_rx_monotonic: float = 0.0
 
     # ----------------------------------------------------------------------------------------------------
     def send(self, msg: can.Message) -> bool:
@@ -353,7 +352,6 @@ class ManagedBus:
             return
         self.counters.rx_frames += 1
         t = self._now() if now is None else now
-        self.last_rx_monotonic = t
         try:
             self._on_message(msg, t)
         except Exception as exc:  # the decoder must not raise; if it does, the loop still must not stop

@@ -8,6 +8,7 @@ Signals are sampled at the estimator's rate, exactly (no noise) unless a test ad
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -16,7 +17,7 @@ import numpy as np
 
 from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
 from estimatord.vocab.types import IN_AX, IN_BRAKE_PRESSURE, IN_DRIVE_FORCE, IN_V, INPUT_INDEX, N_INPUTS, G
-from estimatord.vocab.vehicle import VehicleParams
+from estimatord.vocab.vehicle import ACCURACY_FIELDS, VehicleParams
 
 REF_VEHICLE = VehicleParams(
     mass_kg=2000.0,
@@ -33,7 +34,10 @@ REF_VEHICLE = VehicleParams(
     driveline_efficiency=0.92,
     brake_gain_n_per_bar=120.0,
     max_gradient_pct=40.0,
+    pitch_rad_per_mps2=0.0,  # this plant's body does not pitch
 )
+#: The same vehicle with its inputs declared exact (every accuracy 0): the spread is the statistical one.
+EXACT_VEHICLE = dataclasses.replace(REF_VEHICLE, **dict.fromkeys(ACCURACY_FIELDS, 0.0))
 
 
 def default_settings(**est: object) -> tuple[EstimatorSettings, SupervisorSettings, OutputSettings]:

@@ -15,6 +15,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from reference_uncertainty import ReferenceUncertainty
+
 from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
 from estimatord.vocab.types import ESTIMATORS, INPUT_INDEX, INPUT_NAMES, EstimateStatus, G, Reason
 from estimatord.vocab.vehicle import VehicleParams
@@ -159,6 +161,7 @@ class ReferenceEstimator:
         self.am = math.exp(-e.series_mass_forgetting_per_s * self.h)
         self.kdec = e.series_mass_forgetting_per_s if self.series else e.forgetting_per_s
         self.crit = {c: _Crit() for c in CRITERIA}
+        self.unc = ReferenceUncertainty(v, e.accel_weight, e.series_force_row_weight, self.k, self.h, self.am)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -193,8 +196,9 @@ class ReferenceEstimator:
         self.kstarted = False
         self.kg = 0.0
         self.kgp = 100.0
-        self.adapted = self.ever_valid = self.restored = False
-        self.since_valid = 0.0
+        self.adapted = self.restored = False
+        self.unc = ReferenceUncertainty(self.vehicle, self.est.accel_weight, self.est.series_force_row_weight,
+                                        self.k, self.h, self.am)
         self.trust: tuple[float, float] | None = None
         self.gear_prev: int | None = None
         for c in self.crit.values():
@@ -225,7 +229,8 @@ class ReferenceEstimator:
         self.kstarted = False
         self.kf_p = [[self.kf_p[0][0], 0.0], [0.0, (p2 * sd / m) ** 2]]
         self.restored = True
-        self.adapted = self.ever_valid = False
+        self.adapted = False
+        self.unc.restore()
         self.trust = (m, std)
         self.last[0], self.last[1] = m, sd
 
@@ -534,12 +539,15 @@ class ReferenceEstimator:
         cda = 0.5 * veh.air_density_kg_m3 * (veh.drag_coefficient * veh.frontal_area_m2)
         f_drive = f_pt - f_br if v >= 0.0 else f_pt + f_br
         u = (f_drive - veh.viscous_loss_n_s_m * v - cda * v * abs(v)) / self.fref
+        avail = {n: self._avail(n) for n in ("drive_force_n", "engine_torque_nm", "gear")}
+        self.unc.set_raw(f_pt, self.unc.offset_gain(x, avail), f_drive, self.fref)
         meq = self.eq_mass(x) / self.fref
         ax = x["ax_mps2"]
         ax_ok = self.fusion and _fin(ax) and abs(ax) < AX_MAX
         acc = ax + G * self.cmu * self.cos_th if ax_ok else 0.0
         k, a = self.k, self.a
         p1_in = self.thg
+        self.unc.filter(self.reinit, foh, a)
         if self.reinit:
             self.vf, self.uf, self.p1f = v, u, p1_in
             self.warm_left = e.warmup_s
@@ -566,7 +574,7 @@ class ReferenceEstimator:
         kappa = (v - self.vf) / k
         uf = self.uf - meq * kappa
         u_raw = u - meq * kappa
-        af = self.af
+        af = self.af - G * veh.pitch_rad_per_mps2 * kappa
         fused = ax_ok and self.ax_warm_left <= 0.0
         warm = self.warm_left <= 0.0
         regress = warm and abs(v) >= 1.0
@@ -645,15 +653,10 @@ class ReferenceEstimator:
                 self.thg = th[0]
             if ok:
                 am = self.am
+                self.unc.accept(uf, kappa, fused, self.thm)
                 y0, y1 = kappa + self.p1f, af - beta_s
-                cint = self.ths[1]
                 self.mm = am * self.mm + (1.0 - am) * uf * uf * (1.0 + ww)
                 self.nm = am * self.nm + (1.0 - am) * (uf * y0 + ww * uf * y1)
-                res = y0 - uf * self.thm - cint
-                if fused:
-                    res1 = w * (y1 - uf * self.thm - cint)
-                    res = math.sqrt(0.5 * (res * res + res1 * res1))
-                self.sm_var += (1.0 - am) * (res * res - self.sm_var)
                 if e.series_mass_intercept:
                     g1 = 1.0 - am
                     for i in range(3):
@@ -667,6 +670,7 @@ class ReferenceEstimator:
                     self.ms[1][1] += g1 * (1.0 + ww)
                     self.ns[0] += g1 * uf * (y0 + ww * y1)
                     self.ns[1] += g1 * (y0 + ww * y1)
+                    self.unc.force_row(uf, y0)
                     self.ths[0] = self.thm
                     gs = [e.series_mass_gamma, e.series_mass_gamma, 0.0]
                     sol = self.implicit_step(self.ms, self.ns, self.ths, gs, [0.0, 0.0, 0.0])
@@ -675,7 +679,17 @@ class ReferenceEstimator:
                     self.ths[1] = _clamp(self.ths[1], -1.0, 1.0)
                     self.thm = _clamp(self.ths[0], self.p2_lo, self.p2_hi)
                 else:
-                    self.thm = _clamp(self.scalar_update(self.thm, self.mm, self.nm), self.p2_lo, self.p2_hi)
+                    self.thm = _clamp(self.scalar_update(self.thm, self.mm, self.nm), self.p2_lo,
+                                      self.p2_hi)
+                p2_ls, c_ls = self.unc.least_squares(
+                    self.ms, self.ns, self.mm, self.nm, self.thm, self.ths[1], e.series_mass_intercept)
+                res = y0 - uf * p2_ls - c_ls
+                res1 = y1 - uf * p2_ls - c_ls
+                self.unc.residual((res + ww * res1) / (1.0 + ww))
+                self.unc.score(uf, res + ww * res1)
+                if fused:
+                    res = math.sqrt(0.5 * (res * res + ww * res1 * res1))
+                self.sm_var += (1.0 - am) * (res * res - self.sm_var)
             adapt_b = ok or not sup_base
             if adapt_b:
                 self.rls(uf, kappa + self.p1f)
@@ -705,9 +719,17 @@ class ReferenceEstimator:
             m_info = self.mm
             if e.series_mass_intercept and self.ms[1][1] > 0.0:
                 m_info = max(self.ms[0][0] - self.ms[0][1] ** 2 / self.ms[1][1], 0.0)
-            info = 1.0 / (sp0 * sp0) + m_info / (lam * self.k * max(self.sm_var, 1e-6))
+            prior_info = 1.0 / (sp0 * sp0)
+            lrv = max(self.unc.correlation_s() * self.unc.residual_variance(self.sm_var), self.k * 1e-6)
+            data_info = m_info / (lam * lrv)
+            hac = self.unc.slope_variance_hac(self.ms, self.mm, e.series_mass_intercept)
+            if hac > 0.0:
+                data_info = min(data_info, 1.0 / hac)
+            info = prior_info + data_info
             mstd = mass * math.sqrt(1.0 / info) / p2s
+            share = data_info / info
         elif is_pea:
+            share = 1.0
             z = fref / p2s
             if adapting and _fin(z):
                 alpha = min(1.0, self.kdec * h)
@@ -725,49 +747,50 @@ class ReferenceEstimator:
                 self.adapted = True
             mass, mstd = self.km, math.sqrt(self.kp)
         else:
+            share = 1.0
             mass = fref / p2s
-            if self.method == "rls":
-                sp2 = math.sqrt(max(self.rls_var, 0.0) * self.k / self.rls_i)
-            elif self.method == "rls-multi":
-                sp2 = math.sqrt(max(self.rm_var, 0.0) * self.rm_p[1][1] * self.k / h)
-            else:
-                sp2 = math.sqrt(max(self.kf_p[1][1], 0.0))
-            mstd = mass * sp2 / p2s
             if adapting:
                 self.adapted = True
+            if self.method in ("rls", "rls-multi"):
+                if self.method == "rls":
+                    sp2 = math.sqrt(max(self.rls_var, 0.0) * self.k / self.rls_i)
+                else:
+                    sp2 = math.sqrt(max(self.rm_var, 0.0) * self.rm_p[1][1] * self.k / h)
+                data_std = mass * sp2 / p2s
+                if not self.adapted or not data_std > 0.0:
+                    mstd = math.sqrt(self.kp)
+                else:
+                    mstd = 1.0 / math.sqrt(1.0 / self.kp + 1.0 / data_std**2)
+            else:
+                mstd = mass * math.sqrt(max(self.kf_p[1][1], 0.0)) / p2s
         gp = grade_pct(p1s, self.cmu)
         if regress:
             p = self.kgp + o.gradient_process_noise_pct2_per_s * h
             kk = p / (p + o.gradient_measurement_noise_pct2)
             self.kg += kk * (gp - self.kg)
             self.kgp = (1.0 - kk) * p
+        sys_std = share * self.unc.mass_sys_rel(self.ms, self.mm, self.thm, e.series_mass_intercept) * mass
+        mstd = math.sqrt(mstd * mstd + sys_std * sys_std)
         mass = _clamp(mass, veh.mass_min_kg, veh.mass_max_kg)
         grad = _clamp(self.kg, -veh.max_gradient_pct, veh.max_gradient_pct)
-        gstd = math.sqrt(self.kgp)
-        if adapting and mstd <= o.valid_mass_std_kg:
-            self.ever_valid = True
-            self.since_valid = 0.0
-        else:
-            self.since_valid += h
+        kap_now = (self.v_prev - self.vf) / k
+        g_sys = self.unc.gradient_sys(self.fusion, mass, mstd / mass, self.uf, kap_now, fref)
+        gstd = math.sqrt(self.kgp + g_sys * g_sys)
         if self.fault_left > 0.0:
             ms = EstimateStatus.FAULT
-        elif adapting:
-            ms = EstimateStatus.VALID if mstd <= o.valid_mass_std_kg else EstimateStatus.CONVERGING
-        elif self.ever_valid:
-            ms = EstimateStatus.VALID if self.since_valid < o.valid_hold_s else EstimateStatus.HELD
-        elif self.adapted or self.restored:
-            ms = EstimateStatus.CONVERGING
-        else:
+        elif not (self.adapted or self.restored):
             ms = EstimateStatus.INIT
+        elif 2.0 * mstd <= o.mass_valid_tolerance_pct / 100.0 * mass:
+            ms = EstimateStatus.VALID
+        else:
+            ms = EstimateStatus.CONVERGING
         if ms == EstimateStatus.VALID:
             self.trust = (mass, mstd)
         if self.fault_left > 0.0:
             gs = EstimateStatus.FAULT
         elif not warm or self.kgp >= 100.0:
             gs = EstimateStatus.INIT
-        elif not regress:
-            gs = EstimateStatus.HELD
-        elif gstd > o.valid_gradient_std_pct or (
+        elif 2.0 * gstd > o.gradient_valid_tolerance_pct or (
             self.method == "pea" and not self.series and reasons & int(Reason.ILL_CONDITIONED)
         ):
             gs = EstimateStatus.CONVERGING

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from core_plant import REF_VEHICLE, PlantRun, availability, simulate
+from core_plant import EXACT_VEHICLE, REF_VEHICLE, PlantRun, availability, simulate
 
 from estimatord.core import layout as L
 from estimatord.core.estimator import Estimator
@@ -48,17 +48,25 @@ def test_status_sequence_init_converging_valid() -> None:
     first_conv = int(np.argmax(ms == EstimateStatus.CONVERGING))
     first_valid = int(np.argmax(ms == EstimateStatus.VALID))
     assert 0 < first_conv < first_valid
-    # VALID means the spread is below the configured threshold
-    assert np.all(out[ms == EstimateStatus.VALID, 1] <= OutputSettings().valid_mass_std_kg)
-    # once valid, a pause shows HELD, never INIT again
-    assert set(ms[first_valid:].tolist()) <= {EstimateStatus.VALID, EstimateStatus.HELD}
+    # VALID means the 2σ band lies within the tolerance, CONVERGING that it does not (the one rule)
+    tol = OutputSettings().mass_valid_tolerance_pct / 100.0
+    band_ok = 2.0 * out[:, 1] <= tol * out[:, 0]
+    assert np.array_equal(ms[first_conv:] == EstimateStatus.VALID, band_ok[first_conv:])
+    assert set(ms[first_conv:].tolist()) <= {EstimateStatus.VALID, EstimateStatus.CONVERGING}
     assert np.all(out[:, 1] > 0.0) and np.all(np.isfinite(out))
 
 
 def test_spread_shrinks_as_it_converges() -> None:
-    out = make().run(drive().signals)
-    assert out[-1, 1] < 0.1 * OutputSettings().initial_mass_std_kg
-    assert out[-1, 3] < OutputSettings().valid_gradient_std_pct
+    """On exact inputs the spread shrinks to the statistical one; with the production accuracies it keeps
+    the systematic part: a 1 % torque accuracy alone is 1 % of the mass, whatever the data."""
+    for method in ("pea", "pea-series"):
+        exact = Estimator(EXACT_VEHICLE, EstimatorSettings(method=method), SupervisorSettings(),
+                          OutputSettings(), AVAIL).run(drive().signals)
+        assert exact[-1, 1] < 0.02 * OutputSettings().initial_mass_std_kg
+        assert 2.0 * exact[-1, 3] < OutputSettings().gradient_valid_tolerance_pct
+        production = make(method).run(drive().signals)
+        assert production[-1, 1] >= REF_VEHICLE.torque_accuracy_pct / 100.0 * production[-1, 0]
+        assert production[-1, 1] > 2.0 * exact[-1, 1]
 
 
 def test_paused_output_holds_exactly() -> None:
@@ -172,8 +180,8 @@ def test_availability_vector_must_match() -> None:
 
 @pytest.mark.parametrize("method", ["pea", "pea-series", "rls", "kf"])
 def test_restore_mid_drive_relearns_a_new_load(method: str) -> None:
-    """A door opened at standstill: the daemon re-seeds with the current mass as a prior (restore). The
-    status goes back to CONVERGING (not HELD on a stale VALID) and the new load is learnt from fresh data."""
+    """A door opened at standstill: the daemon re-seeds with the current mass as a prior (restore). Its
+    widened band makes the status CONVERGING (not a stale VALID); the new load is learnt from fresh data."""
     e = make(method)
     e.run(simulate(2000.0, 2.0, duration_s=60.0).signals)
     before = e.step(simulate(2000.0, 2.0, duration_s=0.05).signals[0]).copy()
@@ -185,22 +193,26 @@ def test_restore_mid_drive_relearns_a_new_load(method: str) -> None:
     assert abs(out[-1, 0] - 2300.0) < tol * 2300.0, out[-1, 0]
 
 
-def test_valid_persists_through_short_pauses_then_held() -> None:
-    """VALID is "adapting or recently adapted": through a pause shorter than valid_hold_s the mass stays
-    VALID (no flicker on every hold-off), after it HELD; the value is held exactly throughout."""
-    e = make()
+def test_a_pause_keeps_a_valid_mass_valid() -> None:
+    """A pause does not change the vehicle's mass: a VALID mass stays VALID through a long pause (45 s
+    coasting, LOW_DRIVE_FORCE), its value and spread held exactly; no timer turns it into anything else."""
+    e = make("pea-series")
     first = e.run(drive().signals)
+    assert first[-1, 4] == EstimateStatus.VALID
     sig = simulate(2300.0, 5.0, duration_s=45.0).signals.copy()
-    sig[:, IN_DRIVE_FORCE] = 0.0  # coasting: LOW_DRIVE_FORCE pauses the mass for 45 s
-    out = np.vstack([first, e.run(sig)])
-    adapting_valid = np.nonzero((out[:, 6] == 0) & (out[:, 4] == EstimateStatus.VALID))[0]
-    last = int(adapting_valid[-1])
-    n = int(OutputSettings().valid_hold_s * 100)
-    assert last < len(first)  # it last adapted in the first drive
-    assert np.all(out[last : last + n - 1, 4] == EstimateStatus.VALID)
-    assert np.all(out[last + n + 1 :, 4] == EstimateStatus.HELD)
-    assert len(out) - (last + n) > 1000  # the HELD part is really there
-    assert np.all(out[last:, 0] == out[last, 0])
+    sig[:, IN_DRIVE_FORCE] = 0.0
+    out = e.run(sig)
+    assert np.all(out[200:, 6] != 0)  # paused throughout (after the filters see the force drop)
+    assert np.all(out[:, 4] == EstimateStatus.VALID)
+    assert np.all(out[200:, 0] == out[200, 0]) and np.all(out[200:, 1] == out[200, 1])
+
+
+def test_a_tighter_tolerance_turns_the_same_estimate_converging() -> None:
+    """The status follows from the band and the tolerance alone: same data, same spread, other status."""
+    sig = drive().signals
+    loose, tight = make("pea-series").run(sig), make("pea-series", mass_valid_tolerance_pct=0.1).run(sig)
+    assert np.array_equal(loose[:, :4], tight[:, :4])
+    assert loose[-1, 4] == EstimateStatus.VALID and tight[-1, 4] == EstimateStatus.CONVERGING
 
 
 def test_restore_returns_the_seeded_mass_with_its_spread_widened_in_quadrature() -> None:

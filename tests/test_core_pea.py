@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 import pytest
-from core_plant import REF_VEHICLE, PlantRun, availability, simulate
+from core_plant import EXACT_VEHICLE, REF_VEHICLE, PlantRun, availability, simulate
 
 from estimatord.core import layout as L
 from estimatord.core.estimator import Estimator
@@ -45,8 +45,9 @@ def settle_time(err: np.ndarray, tol: float, rate_hz: float = 100.0) -> float:
 
 
 def run(sig: np.ndarray, avail: np.ndarray = AVAIL, **est: object) -> np.ndarray:
+    """The estimator on this noise-free plant, told that its inputs are exact (EXACT_VEHICLE)."""
     est_settings = EstimatorSettings(**{"method": "pea", **est})  # type: ignore[arg-type]
-    e = Estimator(REF_VEHICLE, est_settings, SupervisorSettings(), OutputSettings(), avail)
+    e = Estimator(EXACT_VEHICLE, est_settings, SupervisorSettings(), OutputSettings(), avail)
     return e.run(sig)
 
 
@@ -62,7 +63,11 @@ def test_converges_to_truth_noise_free(mass: float, grade: float, method: str, f
     t_grade = settle_time(out[:, 2] - grade, GRADE_TOL_PCT)
     assert t_mass <= MASS_SETTLE_S, f"mass settled only after {t_mass} s (final {out[-1, 0]:.1f} kg)"
     assert t_grade <= GRADE_SETTLE_S, f"gradient settled only after {t_grade} s (final {out[-1, 2]:.3f} %)"
-    assert out[-1, 4] in (EstimateStatus.VALID, EstimateStatus.HELD)
+    # The truth inside the published band, and the status from the band (VALID unless it is wider than the
+    # tolerance: the light car coasting downhill gives the mass little drive force to learn from).
+    assert abs(out[-1, 0] - mass) <= 2.0 * out[-1, 1]
+    band_ok = 2.0 * out[-1, 1] <= OutputSettings().mass_valid_tolerance_pct / 100.0 * out[-1, 0]
+    assert out[-1, 4] == (EstimateStatus.VALID if band_ok else EstimateStatus.CONVERGING)
     assert out[-1, 5] == EstimateStatus.VALID
 
 

@@ -1,7 +1,8 @@
 """The configuration fingerprint: the hash a saved mass is tied to.
 
 It must not change for the same input: the daemon's saved state names the fingerprint it was learned
-under, and a different one discards it. Vehicle parameters, the input mapping and the DBC files' bytes.
+under, and a different one discards it. Vehicle parameters (not the input accuracies), the input mapping
+and the DBC files' bytes.
 """
 
 from __future__ import annotations
@@ -13,12 +14,14 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from estimatord.config.schema import InputMapping
-from estimatord.vocab.vehicle import VehicleParams
+from estimatord.vocab.vehicle import ACCURACY_FIELDS, VehicleParams
 
 
 def fingerprint(vehicle: VehicleParams, inputs: Mapping[str, InputMapping], dbc_paths: Sequence[Path]) -> str:
     h = hashlib.sha256()
-    h.update(json.dumps(dataclasses.asdict(vehicle), sort_keys=True, default=list).encode())
+    # The input accuracies are trust, not vehicle: a calibration that changes them keeps the learned mass.
+    described = {k: v for k, v in dataclasses.asdict(vehicle).items() if k not in ACCURACY_FIELDS}
+    h.update(json.dumps(described, sort_keys=True, default=list).encode())
     mapping = {k: dataclasses.asdict(v) for k, v in sorted(inputs.items())}
     h.update(json.dumps(mapping, sort_keys=True, default=str).encode())
     for p in dbc_paths:

@@ -8,7 +8,7 @@ from collections.abc import Mapping
 from typing import Any, Final
 
 from estimatord.config.context import LoadContext
-from estimatord.vocab.vehicle import VehicleParams
+from estimatord.vocab.vehicle import ACCURACY_FIELDS, VehicleParams
 
 POSITIVE_FIELDS: Final = (
     "mass_kg",
@@ -22,7 +22,7 @@ POSITIVE_FIELDS: Final = (
     "brake_gain_n_per_bar",
     "reverse_ratio",
 )
-NON_NEGATIVE_FIELDS: Final = ("rolling_resistance", "viscous_loss_n_s_m")
+NON_NEGATIVE_FIELDS: Final = ("rolling_resistance", "viscous_loss_n_s_m", *ACCURACY_FIELDS)
 
 
 def build_vehicle(ctx: LoadContext, raw: Mapping[str, Any]) -> VehicleParams | None:

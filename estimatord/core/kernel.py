@@ -72,8 +72,8 @@ def init_state(st: np.ndarray, pr: np.ndarray) -> None:
 @njit()
 def restore(st: np.ndarray, pr: np.ndarray, mass: float, std: float) -> None:
     """Seed every mass estimator with a persisted (or suspect) mass, its spread widened: the load may have
-    changed. The mass estimators' data memories are cleared (old data describe the old load), and the status
-    goes back to "restored, not yet confirmed" (CONVERGING) until adaptation confirms it."""
+    changed. The mass estimators' data memories are cleared (old data describe the old load); the status then
+    follows the one rule (output.mass_status): VALID once the band is within tolerance again."""
     m = min(max(mass, pr[L.P_MASS_MIN]), pr[L.P_MASS_MAX])
     p2 = pr[L.P_FREF] / m
     st[L.S_TH + 1] = p2
@@ -86,6 +86,17 @@ def restore(st: np.ndarray, pr: np.ndarray, mass: float, std: float) -> None:
     for i in range(3):
         st[L.S_NS + i] = 0.0
     st[L.S_THS + 1] = 0.0
+    for i in range(2 * L.N_ERR):
+        st[L.S_SENS + i] = 0.0
+    st[L.S_SM_W] = 0.0
+    for i in range(2):
+        st[L.S_G_LP + i] = 0.0
+    for i in range(3):
+        st[L.S_G_COV + i] = 0.0
+    for i in range(3):
+        st[L.S_MS0 + i] = 0.0
+    st[L.S_NS0] = 0.0
+    st[L.S_NS0 + 1] = 0.0
     st[L.S_RLS_TH] = p2
     st[L.S_RLS_I] = 1.0
     st[L.S_RM_TH + 1] = p2
@@ -102,7 +113,6 @@ def restore(st: np.ndarray, pr: np.ndarray, mass: float, std: float) -> None:
     st[L.S_KF_P + 3] = (p2 * sd / m) ** 2
     st[L.S_RESTORED] = 1.0
     st[L.S_ADAPTED] = 0.0
-    st[L.S_EVER_VALID] = 0.0
     st[L.S_TRUST_M] = m
     st[L.S_TRUST_STD] = std
     st[L.S_HAVE_TRUST] = 1.0

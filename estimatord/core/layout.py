@@ -36,6 +36,18 @@ C_REVERSE: Final = 9
 C_STANDSTILL: Final = 10
 C_NOT_IN_GEAR: Final = 11
 N_CRIT: Final = 12
+# Systematic input errors propagated into the spread (P_ACC, S_SENS): torque scale (fraction), torque offset
+# (Nm at the crank), brake gain (fraction), accelerometer bias (m/s², mounting pitch included), speed scale,
+# pitch gain.
+ERR_TORQUE_SCALE: Final = 0
+ERR_TORQUE_OFFSET: Final = 1
+ERR_BRAKE_GAIN: Final = 2
+ERR_ACCEL_BIAS: Final = 3
+ERR_SPEED_SCALE: Final = 4
+ERR_PITCH_GAIN: Final = 5  # the body's pitch per m/s² of acceleration (rad per m/s²), in the accelerometer
+N_ERR: Final = 6
+N_ERR_FORCE: Final = 3  # the first three perturb the force regressor u and are filtered like it
+
 BIT_HOLD_OFF: Final = 1 << 12
 BIT_WARMUP: Final = 1 << 13
 
@@ -126,10 +138,12 @@ P_R_MASS: Final = _np()
 P_Q_GRAD: Final = _np()
 P_R_GRAD: Final = _np()
 P_INIT_STD: Final = _np()
-P_VALID_STD: Final = _np()
 P_WIDEN_STD: Final = _np()
-P_VALID_GSTD: Final = _np()
-P_VALID_HOLD: Final = _np()
+P_MASS_TOL: Final = _np()  # VALID while 2σ ≤ this fraction of the mass
+P_GRAD_TOL: Final = _np()  # VALID while 2σ ≤ this (% grade)
+# configured accuracy of the inputs, one standard deviation per error source (ERR_* order)
+P_ACC: Final = _np(6)
+P_PITCH_GAIN: Final = _np()  # the body's pitch per m/s² (rad per m/s²): squat/dive seen by the accelerometer
 # availability of each input (1.0 mapped / 0.0 not)
 P_AVAIL: Final = _np(N_INPUTS)
 N_PARAMS: Final = _p
@@ -176,6 +190,23 @@ S_MM: Final = _ns()
 S_NM: Final = _ns()
 S_THM: Final = _ns()
 S_SM_VAR: Final = _ns()  # residual variance of the mass estimator's rows (its spread)
+# the residual's correlation time, by batch means: its variance, its low-pass (time constant RES_WINDOW_S)
+# and that low-pass's variance, all over accepted data
+S_RES_VAR: Final = _ns()
+S_MS0: Final = _ns(3)  # the force row's own share of M_s ([00, 01, 11]) and of N_s: its own slope
+S_NS0: Final = _ns(2)
+S_G_LP: Final = _ns(2)  # the mass rows' score: low-pass and its covariance (uncertainty.score_batch_means)
+S_G_COV: Final = _ns(3)
+S_SM_W: Final = _ns()  # total weight of the accepted ticks in those averages (their start-up correction)
+S_RES_LP: Final = _ns()
+S_RES_LP_VAR: Final = _ns()
+S_RES_W: Final = _ns()  # total weight of the accepted ticks in those (never cleared: the noise, not the load)
+# systematic errors: each force error's regressor (∂u/∂error) raw, previous and filtered (eq. 12), and the
+# mass estimator's sensitivity vectors Σ φ·∂r/∂error (2 per error: slope and intercept rows)
+S_ERR_RAW: Final = _ns(3)
+S_ERR_PREV: Final = _ns(3)
+S_ERR_F: Final = _ns(3)
+S_SENS: Final = _ns(12)
 S_MS: Final = _ns(9)  # mass estimator with intercept: regressor, vector, parameters [p2, c, -]
 S_NS: Final = _ns(3)
 S_THS: Final = _ns(3)
@@ -188,8 +219,6 @@ S_KMU: Final = _ns()  # running mean and variance of the mass source (the filter
 S_KVAR: Final = _ns()
 S_KSTARTED: Final = _ns()
 S_ADAPTED: Final = _ns()  # 1 once the mass has been adapted at least once
-S_EVER_VALID: Final = _ns()
-S_SINCE_VALID: Final = _ns()  # time since the mass was last adapted with a VALID spread
 S_TRUST_M: Final = _ns()
 S_TRUST_STD: Final = _ns()
 S_HAVE_TRUST: Final = _ns()

@@ -208,6 +208,33 @@ def powertrain_force(pr: np.ndarray, x: np.ndarray) -> tuple[float, bool, bool]:
 
 
 @njit()
+def torque_offset_gain(pr: np.ndarray, x: np.ndarray) -> float:
+    """∂F_drive/∂(torque offset), N per Nm: the engaged gear's overall ratio (× η, or ÷ η in overrun) / r
+    for a reported engine torque (a crank offset enters each gear through its ratio); 1/r for a measured
+    drive force (its half-shaft torque). 0 where no torque reaches the wheels (neutral, invalid)."""
+    if pr[L.P_AVAIL + IN_DRIVE_FORCE] > 0.5:
+        f = x[IN_DRIVE_FORCE]
+        if math.isfinite(f) and abs(f) < 1e6:
+            return float(1.0 / pr[L.P_RW])
+    if pr[L.P_AVAIL + IN_ENGINE_TORQUE] > 0.5 and pr[L.P_AVAIL + IN_GEAR] > 0.5:
+        te = x[IN_ENGINE_TORQUE]
+        gr = x[IN_GEAR]
+        if not (math.isfinite(te) and math.isfinite(gr)):
+            return 0.0
+        gi = math.floor(gr + 0.5)
+        if gi == -1:
+            ratio = -pr[L.P_REV_RATIO]
+        elif 1 <= gi <= int(pr[L.P_N_GEARS]):
+            ratio = pr[L.P_GEAR_RATIO + gi - 1]
+        else:
+            return 0.0
+        eta = pr[L.P_ETA] if te * ratio >= 0.0 else 1.0 / pr[L.P_ETA]
+        gain: float = ratio * pr[L.P_FD] * eta / pr[L.P_RW]
+        return gain
+    return 0.0
+
+
+@njit()
 def brake_force(pr: np.ndarray, x: np.ndarray) -> tuple[float, bool]:
     """Friction-brake force magnitude (N, ≥ 0): brake torque / wheel radius, else pressure × gain."""
     if pr[L.P_AVAIL + IN_BRAKE_TORQUE] > 0.5:

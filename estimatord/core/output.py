@@ -10,7 +10,8 @@ estimator's mass is strongly correlated over its regressor memory 1/k, so each t
 independent samples, R_d = σ_z²/(k·h), where σ_z² is the running variance of z itself (over a window of
 1/k, while adapting; the configured ``mass_measurement_noise_kg2`` is its starting value). The spread
 then reflects what the source actually does: a settled noise-free estimate gets a small std, a noisy one a
-large std. A bias (e.g. from a mis-reported force) is, as always, invisible to any spread.
+large std. A bias (e.g. from a mis-reported force) is invisible to this statistical spread: the systematic
+part, from the configured input accuracies, is added on top (uncertainty.py).
 
 The in-series structure (III-B) publishes the switched mass estimator's value itself, with a spread from
 that estimator's information (tick_output.py); the gradient filter runs whenever the regressors take data
@@ -31,7 +32,6 @@ from . import layout as L
 ST_INIT = int(EstimateStatus.INIT)
 ST_CONVERGING = int(EstimateStatus.CONVERGING)
 ST_VALID = int(EstimateStatus.VALID)
-ST_HELD = int(EstimateStatus.HELD)
 ST_INVALID = int(EstimateStatus.INVALID)
 ST_FAULT = int(EstimateStatus.FAULT)
 
@@ -72,24 +72,18 @@ def gradient_filter(st: np.ndarray, pr: np.ndarray, z_pct: float) -> None:
 
 
 @njit()
-def mass_status(st: np.ndarray, pr: np.ndarray, adapting: bool, std: float) -> int:
-    """Status of the broadcast mass (types.EstimateStatus): VALID while adapting with a spread below
-    ``valid_mass_std_kg`` and for ``valid_hold_s`` after the last such tick ("adapting or recently adapted"),
-    so that the short pauses of normal driving do not flicker; HELD in a longer pause."""
-    if adapting and std <= pr[L.P_VALID_STD]:
-        st[L.S_EVER_VALID] = 1.0
-        st[L.S_SINCE_VALID] = 0.0
-    else:
-        st[L.S_SINCE_VALID] += pr[L.P_DT]
+def mass_status(st: np.ndarray, pr: np.ndarray, mass: float, std: float) -> int:
+    """Status of the mass (types.EstimateStatus), one rule (README "Statuses"): FAULT while a fault is shown;
+    INIT before any data or restore; VALID while the 2σ band lies within ``mass_valid_tolerance_pct`` of the
+    value, whether the supervisor adapts at this moment or pauses (a pause does not change the mass);
+    CONVERGING while the band is wider. (HELD, stale inputs, is decided on top: estimate_out.py.)"""
     if st[L.S_FAULT_T] > 0.0:
         return ST_FAULT
-    if adapting:
-        return ST_VALID if std <= pr[L.P_VALID_STD] else ST_CONVERGING
-    if st[L.S_EVER_VALID] > 0.5:
-        return ST_VALID if st[L.S_SINCE_VALID] < pr[L.P_VALID_HOLD] else ST_HELD
-    if st[L.S_ADAPTED] > 0.5 or st[L.S_RESTORED] > 0.5:
-        return ST_CONVERGING
-    return ST_INIT
+    if st[L.S_ADAPTED] < 0.5 and st[L.S_RESTORED] < 0.5:
+        return ST_INIT
+    if 2.0 * std <= pr[L.P_MASS_TOL] * mass:
+        return ST_VALID
+    return ST_CONVERGING
 
 
 @njit()

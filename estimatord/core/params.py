@@ -59,6 +59,13 @@ def _pack_vehicle(pr: np.ndarray, vehicle: VehicleParams, est: EstimatorSettings
     pr[L.P_P2_MIN] = fref / vehicle.mass_max_kg
     pr[L.P_P2_MAX] = fref / vehicle.mass_min_kg
     pr[L.P_FREF] = fref
+    pr[L.P_ACC + L.ERR_TORQUE_SCALE] = vehicle.torque_accuracy_pct / 100.0
+    pr[L.P_ACC + L.ERR_TORQUE_OFFSET] = vehicle.torque_offset_nm
+    pr[L.P_ACC + L.ERR_BRAKE_GAIN] = vehicle.brake_gain_accuracy_pct / 100.0
+    pr[L.P_ACC + L.ERR_ACCEL_BIAS] = vehicle.accel_bias_mps2
+    pr[L.P_ACC + L.ERR_SPEED_SCALE] = vehicle.speed_scale_accuracy_pct / 100.0
+    pr[L.P_ACC + L.ERR_PITCH_GAIN] = vehicle.pitch_accuracy_rad_per_mps2
+    pr[L.P_PITCH_GAIN] = vehicle.pitch_rad_per_mps2
 
 
 def _pack_pea(pr: np.ndarray, est: EstimatorSettings, fusion_mapped: bool) -> None:
@@ -146,10 +153,9 @@ def _pack_output(pr: np.ndarray, out: OutputSettings) -> None:
     pr[L.P_Q_GRAD] = out.gradient_process_noise_pct2_per_s
     pr[L.P_R_GRAD] = out.gradient_measurement_noise_pct2
     pr[L.P_INIT_STD] = out.initial_mass_std_kg
-    pr[L.P_VALID_STD] = out.valid_mass_std_kg
     pr[L.P_WIDEN_STD] = out.restored_std_widen_kg
-    pr[L.P_VALID_GSTD] = out.valid_gradient_std_pct
-    pr[L.P_VALID_HOLD] = out.valid_hold_s
+    pr[L.P_MASS_TOL] = out.mass_valid_tolerance_pct / 100.0
+    pr[L.P_GRAD_TOL] = out.gradient_valid_tolerance_pct
 
 
 def pack_params(

@@ -17,6 +17,13 @@ from .model import solve3
 from .pea import scalar_update, update_law
 from .route import III_A, MethodRoute
 from .tick_signals import CORRUPTING
+from .uncertainty import (
+    accumulate_sensitivity,
+    force_row_share,
+    residual_correlation,
+    rows_least_squares,
+    score_batch_means,
+)
 
 
 @njit()
@@ -126,6 +133,7 @@ def _series_mass_intercept(
     msr[4] += g1 * (1.0 + ww)
     nsr[0] += g1 * uf * (y0 + ww * y1)
     nsr[1] += g1 * (y0 + ww * y1)
+    force_row_share(st, pr, uf, y0)
     thsr[0] = st[L.S_THM]
     update_law(
         thsr, msr, nsr, pr[L.P_SGAM3 : L.P_SGAM3 + 3], pr[L.P_OMEGA : L.P_OMEGA + 3],
@@ -141,19 +149,14 @@ def _series_mass(
     work: np.ndarray,
 ) -> None:
     """In-series mass estimator (III-B): adapts only on ticks the supervisor accepts."""
+    accumulate_sensitivity(st, pr, uf, kappa, fused)
     w = pr[L.P_WACC]
     ww = w * w if fused else 0.0
     am = pr[L.P_AFF_SM]
     y0 = kappa + st[L.S_P1F]
     y1 = af - beta_s
-    cint = st[L.S_THS + 1]
     st[L.S_MM] = am * st[L.S_MM] + (1.0 - am) * uf * uf * (1.0 + ww)
     st[L.S_NM] = am * st[L.S_NM] + (1.0 - am) * (uf * y0 + ww * uf * y1)
-    res = y0 - uf * st[L.S_THM] - cint
-    if fused:
-        res1 = w * (y1 - uf * st[L.S_THM] - cint)
-        res = math.sqrt(0.5 * (res * res + res1 * res1))
-    st[L.S_SM_VAR] += (1.0 - am) * (res * res - st[L.S_SM_VAR])
     if pr[L.P_SM_ICEPT] > 0.5:
         _series_mass_intercept(st, pr, uf, y0, y1, ww, work)
     else:
@@ -162,6 +165,17 @@ def _series_mass(
                           pr[L.P_OMEGA2], pr[L.P_EPS], pr[L.P_DT]),
             pr[L.P_P2_MIN], pr[L.P_P2_MAX],
         )
+    # The residual statistics of the spread take the rows' least-squares solution so far, which the PEA
+    # converges to: residuals at the PEA's own, still converging estimate would count its convergence
+    # error as noise, and remember it for the whole memory.
+    p2_ls, c_ls = rows_least_squares(st, pr)
+    res = y0 - uf * p2_ls - c_ls
+    res1 = y1 - uf * p2_ls - c_ls
+    residual_correlation(st, pr, (res + ww * res1) / (1.0 + ww))
+    score_batch_means(st, pr, uf, res + ww * res1)
+    if fused:
+        res = math.sqrt(0.5 * (res * res + ww * res1 * res1))
+    st[L.S_SM_VAR] += (1.0 - am) * (res * res - st[L.S_SM_VAR])
 
 
 @njit()

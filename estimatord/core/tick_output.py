@@ -1,5 +1,6 @@
 """The output stage of one tick (III-A / III-B): the method's mass and gradient source, the mass and its
-spread, the gradient filter, the numerical health check and the statuses, written to the output row.
+spread (statistical and systematic, uncertainty.py), the gradient filter, the numerical health check and the
+statuses, written to the output row.
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ from .model import grade_pct_from_p1
 from .output import (
     ST_CONVERGING,
     ST_FAULT,
-    ST_HELD,
     ST_INIT,
     ST_VALID,
     gradient_filter,
@@ -24,15 +24,20 @@ from .output import (
     remember_trusted,
 )
 from .route import BASELINE, III_A, III_B, SPREAD_RLS, SPREAD_RLS_MULTI, MethodRoute
+from .uncertainty import gradient_systematic_pct, long_run_variance, mass_systematic_rel, slope_variance_hac
 
 BIT_ILL_CONDITIONED = 1 << L.C_ILL_CONDITIONED
 
 
 @njit()
-def _series_mass_spread(st: np.ndarray, pr: np.ndarray, p2_src: float, adapting: bool) -> tuple[float, float]:
+def _series_mass_spread(
+    st: np.ndarray, pr: np.ndarray, p2_src: float, adapting: bool
+) -> tuple[float, float, float]:
     """III-B: the switched mass estimator is the output, holding its last trusted value while paused.
-    Spread: prior and data information combined; the data's information is M_m/λ (M_m is an exponentially
-    weighted *average*), its noise σ² correlated over the filter constant k."""
+    Statistical spread: prior and data information combined; the data's information is M_m/λ (M_m is an
+    exponentially weighted *average*), its noise σ² correlated over the residual's correlation time (at
+least the filter constant k; uncertainty.statistical_correlation_s). Also returns the
+    data's share of the information (it weights the systematic part, uncertainty.py)."""
     mass = pr[L.P_FREF] / p2_src
     if adapting:
         st[L.S_ADAPTED] = 1.0
@@ -43,39 +48,54 @@ def _series_mass_spread(st: np.ndarray, pr: np.ndarray, p2_src: float, adapting:
     if pr[L.P_SM_ICEPT] > 0.5 and st[L.S_MS + 4] > 0.0:
         # information on the slope with the intercept unknown: M00 - M01²/M11 (Schur complement)
         m_info = max(st[L.S_MS] - st[L.S_MS + 1] ** 2 / st[L.S_MS + 4], 0.0)
-    info = 1.0 / (sp0 * sp0) + m_info / (lam * pr[L.P_K] * max(st[L.S_SM_VAR], 1e-6))
+    prior_info = 1.0 / (sp0 * sp0)
+    # The smaller of two informations: rows as independent over their correlation time, and the slope's
+    # own batch-means variance (leverage and correlation of the errors, uncertainty.slope_variance_hac).
+    data_info = m_info / (lam * long_run_variance(st, pr))
+    hac = slope_variance_hac(st, pr)
+    if hac > 0.0:
+        data_info = min(data_info, 1.0 / hac)
+    info = prior_info + data_info
     mstd = mass * math.sqrt(1.0 / info) / p2_src
-    return mass, mstd
+    return mass, mstd, data_info / info
 
 
 @njit()
 def _baseline_mass_spread(
     st: np.ndarray, pr: np.ndarray, spread: int, p2_src: float, adapting: bool
 ) -> tuple[float, float]:
-    """A baseline's own mass and the spread of its inverse-mass estimate."""
+    """A baseline's own mass and the spread of its inverse-mass estimate. The KF's covariance is a posterior
+    (restore widens it); the RLS spreads describe the data only, so they are combined with the prior (the
+    initial or restored spread, S_KP) in information form, and are the prior alone before any data."""
     mass = pr[L.P_FREF] / p2_src
-    if spread == SPREAD_RLS:
-        sp2 = rls_std_p2(st, pr)
-    elif spread == SPREAD_RLS_MULTI:
-        sp2 = rls_multi_std_p2(st, pr)
-    else:
-        sp2 = math.sqrt(max(st[L.S_KF_P + 3], 0.0))
-    mstd = mass * sp2 / p2_src
     if adapting:
         st[L.S_ADAPTED] = 1.0
-    return mass, mstd
+    if spread in (SPREAD_RLS, SPREAD_RLS_MULTI):
+        sp2 = rls_std_p2(st, pr) if spread == SPREAD_RLS else rls_multi_std_p2(st, pr)
+        data_std = mass * sp2 / p2_src
+        prior_var = st[L.S_KP]
+        if st[L.S_ADAPTED] < 0.5 or not data_std > 0.0:
+            return mass, math.sqrt(prior_var)
+        return mass, 1.0 / math.sqrt(1.0 / prior_var + 1.0 / (data_std * data_std))
+    sp2 = math.sqrt(max(st[L.S_KF_P + 3], 0.0))
+    return mass, mass * sp2 / p2_src
 
 
 @njit()
 def _mass_and_spread(
     st: np.ndarray, pr: np.ndarray, route: MethodRoute, p2_src: float, adapting: bool
 ) -> tuple[float, float]:
+    """The method's mass and its spread: statistical and systematic parts combined (uncertainty.py)."""
+    share = 1.0
     if route.structure == III_B:
-        return _series_mass_spread(st, pr, p2_src, adapting)
-    if route.structure == III_A:
+        mass, mstd, share = _series_mass_spread(st, pr, p2_src, adapting)
+    elif route.structure == III_A:
         mass_filter(st, pr, pr[L.P_FREF] / p2_src, adapting)
-        return st[L.S_KM], math.sqrt(st[L.S_KP])
-    return _baseline_mass_spread(st, pr, route.spread, p2_src, adapting)
+        mass, mstd = st[L.S_KM], math.sqrt(st[L.S_KP])
+    else:
+        mass, mstd = _baseline_mass_spread(st, pr, route.spread, p2_src, adapting)
+    sys_std = share * mass_systematic_rel(st, pr) * mass
+    return mass, math.sqrt(mstd * mstd + sys_std * sys_std)
 
 
 @njit()
@@ -90,15 +110,15 @@ def _state_finite(st: np.ndarray) -> bool:
 
 @njit()
 def _gradient_status(
-    st: np.ndarray, pr: np.ndarray, route: MethodRoute, warm: bool, regress: bool, reasons: int, gstd: float
+    st: np.ndarray, pr: np.ndarray, route: MethodRoute, warm: bool, reasons: int, gstd: float
 ) -> int:
+    """FAULT while a fault is shown; INIT until the filters are warm; VALID while 2σ ≤ the tolerance (III-A:
+    and M well conditioned, without which its gradient is not identified); else CONVERGING."""
     if st[L.S_FAULT_T] > 0.0:
         return ST_FAULT
     if not warm or st[L.S_KGP] >= 100.0:
         return ST_INIT
-    if not regress:
-        return ST_HELD
-    if gstd > pr[L.P_VALID_GSTD] or (route.structure == III_A and (reasons & BIT_ILL_CONDITIONED) != 0):
+    if 2.0 * gstd > pr[L.P_GRAD_TOL] or (route.structure == III_A and (reasons & BIT_ILL_CONDITIONED) != 0):
         return ST_CONVERGING
     return ST_VALID
 
@@ -106,21 +126,22 @@ def _gradient_status(
 @njit()
 def _publish(
     st: np.ndarray, pr: np.ndarray, route: MethodRoute, out: np.ndarray, mass: float, mstd: float,
-    adapting: bool, warm: bool, regress: bool, reasons: int, cond: float,
+    warm: bool, reasons: int, cond: float,
 ) -> None:
-    """Bounds, statuses and the output row (also kept in the state: an invalid tick repeats it)."""
+    """Bounds, spreads, statuses and the output row (also kept in the state: an invalid tick repeats it)."""
     mass = min(max(mass, pr[L.P_MASS_MIN]), pr[L.P_MASS_MAX])
     gmax = pr[L.P_MAX_GRAD_PCT]
     grad = min(max(st[L.S_KG], -gmax), gmax)
-    gstd = math.sqrt(st[L.S_KGP])
-    ms = mass_status(st, pr, adapting, mstd)
+    g_sys = gradient_systematic_pct(st, pr, mass, mstd / mass)
+    gstd = math.sqrt(st[L.S_KGP] + g_sys * g_sys)
+    ms = mass_status(st, pr, mass, mstd)
     remember_trusted(st, ms, mass, mstd)
     out[L.O_MASS] = mass
     out[L.O_MASS_STD] = mstd
     out[L.O_GRAD] = grad
     out[L.O_GRAD_STD] = gstd
     out[L.O_MASS_STATUS] = ms
-    out[L.O_GRAD_STATUS] = _gradient_status(st, pr, route, warm, regress, reasons, gstd)
+    out[L.O_GRAD_STATUS] = _gradient_status(st, pr, route, warm, reasons, gstd)
     out[L.O_REASONS] = reasons
     out[L.O_COND] = cond
     for i in range(L.N_OUT):
@@ -146,5 +167,5 @@ def output(
     # Numerical health: any non-finite state -> the caller resets with FAULT.
     if not (_state_finite(st) and math.isfinite(mass) and math.isfinite(mstd)):
         return False
-    _publish(st, pr, route, out, mass, mstd, adapting, warm, regress, reasons, cond)
+    _publish(st, pr, route, out, mass, mstd, warm, reasons, cond)
     return True

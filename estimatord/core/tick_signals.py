@@ -13,7 +13,7 @@ from numba import njit
 from estimatord.vocab.types import IN_AX, IN_V, G
 
 from . import layout as L
-from .model import brake_force, gear_equivalent_mass, net_force, powertrain_force
+from .model import brake_force, gear_equivalent_mass, net_force, powertrain_force, torque_offset_gain
 from .output import ST_FAULT, ST_INVALID
 from .pea import condition_number, foh, regressor_add
 from .supervisor import supervise
@@ -65,9 +65,13 @@ def forces(
     st: np.ndarray, pr: np.ndarray, x: np.ndarray, v: float, f_pt: float, f_br: float
 ) -> tuple[float, float, bool, float]:
     """Model (eq. 1, 5): (scaled net force u, scaled driveline equivalent mass, accelerometer usable,
-    a_x + g C_mu cos θ̂). The brake force opposes the motion."""
+    a_x + g C_mu cos θ̂). The brake force opposes the motion. Also the force errors' regressors ∂u/∂error
+    (torque scale, torque offset per Nm, brake gain), kept in the state for the spread."""
     fref = pr[L.P_FREF]
     f_drive = f_pt - f_br if v >= 0.0 else f_pt + f_br
+    st[L.S_ERR_RAW + L.ERR_TORQUE_SCALE] = f_pt / fref
+    st[L.S_ERR_RAW + L.ERR_TORQUE_OFFSET] = torque_offset_gain(pr, x) / fref
+    st[L.S_ERR_RAW + L.ERR_BRAKE_GAIN] = (f_drive - f_pt) / fref
     u = net_force(pr, f_drive, v) / fref
     meq = gear_equivalent_mass(pr, x) / fref
     cmu = pr[L.P_CMU]
@@ -79,7 +83,8 @@ def forces(
 
 @njit()
 def _speed_force_filters(st: np.ndarray, pr: np.ndarray, v: float, u: float) -> None:
-    """Input filters (eq. 12) of speed, force and the in-series gradient, first-order hold, exact."""
+    """Input filters (eq. 12) of speed, force, the force errors' regressors and the in-series gradient,
+    first-order hold, exact."""
     h = pr[L.P_DT]
     k = pr[L.P_K]
     a = pr[L.P_AF]
@@ -92,11 +97,17 @@ def _speed_force_filters(st: np.ndarray, pr: np.ndarray, v: float, u: float) -> 
         st[L.S_REINIT] = 0.0
         st[L.S_AX_REINIT] = 1.0
         st[L.S_XHAT] = v
+        for j in range(L.N_ERR_FORCE):
+            st[L.S_ERR_F + j] = st[L.S_ERR_RAW + j]
     else:
         st[L.S_VF] = foh(st[L.S_VF], st[L.S_V_PREV], v, a, k, h)
         st[L.S_UF] = foh(st[L.S_UF], st[L.S_U_PREV], u, a, k, h)
         st[L.S_P1F] = foh(st[L.S_P1F], st[L.S_P1_PREV], p1_in, a, k, h)
+        for j in range(L.N_ERR_FORCE):
+            st[L.S_ERR_F + j] = foh(st[L.S_ERR_F + j], st[L.S_ERR_PREV + j], st[L.S_ERR_RAW + j], a, k, h)
         st[L.S_WARM] = max(st[L.S_WARM] - h, 0.0)
+    for j in range(L.N_ERR_FORCE):
+        st[L.S_ERR_PREV + j] = st[L.S_ERR_RAW + j]
     st[L.S_V_PREV] = v
     st[L.S_U_PREV] = u
     st[L.S_P1_PREV] = p1_in
@@ -123,13 +134,16 @@ def filters(
     st: np.ndarray, pr: np.ndarray, v: float, u: float, meq: float, ax_ok: bool, acc: float
 ) -> tuple[float, float, float, float, bool, bool, bool]:
     """Input filters (eq. 12-14): (κ, u_f, u_raw, filtered accelerometer row, fused, warm, regress), where
-    u_f and u_raw carry the driveline inertia, and ``regress``: warm and moving, the regressors take data."""
+    u_f and u_raw carry the driveline inertia, the accelerometer row is corrected for the body's pitch, and
+    ``regress``: warm and moving, the regressors take data."""
     _speed_force_filters(st, pr, v, u)
     _accel_filter(st, pr, ax_ok, acc)
     kappa = (st[L.S_V_PREV] - st[L.S_VF]) / pr[L.P_K]  # eq. 13-14: filtered acceleration
     uf = st[L.S_UF] - meq * kappa  # driveline inertia: (m + m_eq) dv/dt = ... moves m_eq·dv/dt into φ
     u_raw = u - meq * kappa
-    af = st[L.S_AF]
+    # The body's pitch (squat/dive) makes the accelerometer read g·φ ≈ g·k_φ·dv/dt too much; linear, so it
+    # comes off after the filter, with κ the filtered dv/dt (eq. 13).
+    af = st[L.S_AF] - G * pr[L.P_PITCH_GAIN] * kappa
     fused = ax_ok and st[L.S_AX_WARM] <= 0.0
     warm = st[L.S_WARM] <= 0.0
     regress = warm and abs(v) >= pr[L.P_PEA_MIN_V]

@@ -120,8 +120,10 @@ class OutputSettings:
     gradient_process_noise_pct2_per_s: float = 4.0
     gradient_measurement_noise_pct2: float = 0.25
     initial_mass_std_kg: float = 300.0
-    valid_mass_std_kg: float = 60.0
     restored_std_widen_kg: float = 150.0
-    valid_gradient_std_pct: float = 2.0
-    # A paused mass stays VALID this long after its last VALID adaptation ("recently adapted"), then HELD.
-    valid_hold_s: float = 30.0
+    # The one rule of the published statuses (README "Statuses"): an estimate is VALID while its 2σ band
+    # lies within this tolerance of the value (mass: % of the mass; gradient: % grade).
+    mass_valid_tolerance_pct: float = 5.0
+    gradient_valid_tolerance_pct: float = 1.0
+    # Without a door signal, a standstill this long may have changed the load: the mass becomes a prior again.
+    load_change_stop_s: float = 120.0

@@ -31,7 +31,27 @@ class VehicleParams:
     # Empty: neglected. The estimated mass then includes it (it is part of "F_drive" in section II-A).
     gear_equivalent_mass_kg: tuple[float, ...] = field(default_factory=tuple)
     max_gradient_pct: float = 40.0  # physical bound on |gradient| the estimator may report
+    # The body's pitch on its suspension per m/s² of longitudinal acceleration (squat/dive, nose up when
+    # accelerating): the accelerometer reads g·sin φ of it as acceleration, ≈ 3 % too much at 0.003. The
+    # default is a typical passenger car's (about 1.5° per g); the accuracy below covers cars unlike it.
+    pitch_rad_per_mps2: float = 0.0025
+    # Accuracy of the reported inputs, one standard deviation each: the systematic errors the spread carries
+    # (core/uncertainty.py). They say how far the inputs are trusted, not what the vehicle is, so they are not
+    # part of the configuration fingerprint (ACCURACY_FIELDS); a calibration shrinks them.
+    torque_accuracy_pct: float = 1.0  # scale error of the reported engine torque (or drive force)
+    torque_offset_nm: float = 2.0  # constant offset of the reported engine torque, at the crank
+    brake_gain_accuracy_pct: float = 10.0  # brake pressure-to-force gain (or brake torque) scale error
+    accel_bias_mps2: float = 0.03  # longitudinal accelerometer bias, mounting pitch (g·sin φ) included
+    speed_scale_accuracy_pct: float = 0.3  # vehicle speed scale error (rolling radius)
+    pitch_accuracy_rad_per_mps2: float = 0.001  # of pitch_rad_per_mps2
 
     @property
     def n_gears(self) -> int:
         return len(self.gear_ratios)
+
+
+#: The fields of :class:`VehicleParams` that state input accuracies (not the vehicle): not fingerprinted.
+ACCURACY_FIELDS: tuple[str, ...] = (
+    "torque_accuracy_pct", "torque_offset_nm", "brake_gain_accuracy_pct", "accel_bias_mps2",
+    "speed_scale_accuracy_pct", "pitch_accuracy_rad_per_mps2",
+)

@@ -51,7 +51,9 @@ def test_rows_pool_seeds_and_ballast_difference() -> None:
 
 def test_bar_checks_pass_and_fail_on_the_figures() -> None:
     def row(est: str, med: float, p95: float, g: float, d: float, b: float = 0.0, sc: str = "lommel") -> dict:
-        return dict(zip(ROW_KEYS, (est, sc, "evaluation", b, med, p95, 10.0, g, d, 0.5), strict=True))
+        confidence = (None,) * (len(ROW_KEYS) - 10)
+        return dict(zip(ROW_KEYS, (est, sc, "evaluation", b, med, p95, 10.0, g, d, 0.5, *confidence),
+                        strict=True))
 
     rows = [row("pea", 1.0, 4.0, 0.4, 20.0), row("rls", 3.0, 6.0, 0.4, 90.0), row("kf", 2.5, 6.0, 0.4, 60.0),
             row("pea", 5.5, 8.0, 0.45, 30.0, b=5.0)]
@@ -105,3 +107,50 @@ def test_reference_config_carries_the_plants_equivalent_masses() -> None:
     truth = equivalent_mass_per_gear(veh, PlantParams())
     assert len(veh.gear_equivalent_mass_kg) == veh.n_gears == len(truth)
     assert np.allclose(veh.gear_equivalent_mass_kg, truth, atol=0.051)
+
+
+def test_confidence_figures_measure_what_they_say() -> None:
+    """VALID from 100 s with σ = 20 kg; the error is 30 kg (inside 2σ) until 200 s, then 60 kg (outside):
+    coverage, worst error while VALID and the VALID share after 300 s come out as constructed."""
+    dt, n = 0.01, 40000  # 400 s
+    tr = _truth(n, dt, 2000.0)
+    t = tr["t_s"]
+    out = np.zeros((n, 8))
+    out[:, 0] = np.where(t < 200.0, 2030.0, 2060.0)
+    out[:, 1] = 20.0
+    out[:, 3] = 0.5
+    out[:, 2] = np.where(t < 350.0, 0.4, 2.0)  # gradient error inside 2σ_g until 350 s
+    out[:, 4] = np.where(t < 100.0, 1, 2)  # CONVERGING, then VALID
+    out[:, 5] = 2
+    from estimatord.sim.bench_stats import confidence_figures
+
+    s = run_stats(tr, out, dt, settle_s=120.0)
+    m = confidence_figures([s.mass_conf], "mass", worst=True)
+    assert m["mass_cover_2sd_pct"] == pytest.approx(100.0 * 100 / 300, abs=0.5)
+    assert m["mass_worst_valid_err_pct"] == pytest.approx(3.0)
+    assert m["mass_valid_share"] == pytest.approx(1.0)
+    g = confidence_figures([s.grad_conf], "gradient", worst=False)
+    assert g["gradient_cover_2sd_pct"] == pytest.approx(100.0 * 350 / 400, abs=0.5)
+    assert g["gradient_valid_share"] == pytest.approx(1.0)
+    assert np.allclose(s.mass_conf.z, np.where(t[::100][t[::100] >= 120.0] < 200.0, 1.5, 3.0))
+
+
+def test_confidence_claims_pass_fail_and_never_valid() -> None:
+    from estimatord.sim.bench_claims import DEFAULT
+
+    def row(cover: float | None, worst: float | None, share: float, b: float = 0.0) -> dict:
+        base = dict.fromkeys(ROW_KEYS)
+        base.update(estimator=DEFAULT, scenario="rural", seed_set="evaluation", torque_scale_error_pct=b,
+                    mass_cover_2sd_pct=cover, mass_worst_valid_err_pct=worst, mass_valid_share=share,
+                    gradient_cover_2sd_pct=95.0, gradient_valid_share=0.9)
+        return base
+
+    checks = {c["claim"]: c["pass"] for c in check_bars([row(96.0, 4.0, 0.6), row(None, None, 0.0, 5.0)])}
+    assert checks[f"{DEFAULT} mass within 2σ ≥ 95 % of VALID time, rural, b = 0 %"] is True
+    assert checks[f"{DEFAULT} worst mass error while VALID ≤ 5 %, rural, b = 0 %"] is True
+    assert checks[f"{DEFAULT} mass VALID ≥ 50 % of the drive after 5 min, rural, b = 0 %"] is True
+    assert checks[f"{DEFAULT} mass within 2σ ≥ 95 % of VALID time, rural, b = 5 %"] is True  # never VALID
+    checks = {c["claim"]: c["pass"] for c in check_bars([row(90.0, 6.0, 0.3)])}
+    assert checks[f"{DEFAULT} mass within 2σ ≥ 95 % of VALID time, rural, b = 0 %"] is False
+    assert checks[f"{DEFAULT} worst mass error while VALID ≤ 5 %, rural, b = 0 %"] is False
+    assert checks[f"{DEFAULT} mass VALID ≥ 50 % of the drive after 5 min, rural, b = 0 %"] is False

@@ -39,16 +39,19 @@ from typing import Any
 
 import numpy as np
 
+from estimatord.sim.bench_claims import SURFACE_SCENARIOS, check_bars
+from estimatord.sim.bench_stats import RunStats, confidence_figures, run_stats
 from estimatord.vocab.types import ESTIMATORS
 
 ROW_KEYS: tuple[str, ...] = (
     "estimator", "scenario", "seed_set", "torque_scale_error_pct", "mass_err_median_pct", "mass_err_p95_pct",
     "t_within_5pct_s", "gradient_rms_pct", "ballast_diff_err_kg", "paused_share",
+    "mass_cover_2sd_pct", "mass_worst_valid_err_pct", "mass_valid_share", "gradient_cover_2sd_pct",
+    "gradient_valid_share",
 )
-HILL_SCENARIOS = ("lommel", "washboard")
-# Scenarios on surfaces whose rolling resistance the estimator is not told (section V-B: the paper shows the
-# mass estimate following the surface). They get their own rows but stay out of the pooled "all-tarmac" row.
-SURFACE_SCENARIOS = ("washboard", "unmetalled")
+# SURFACE_SCENARIOS (bench_claims): surfaces whose rolling resistance the estimator is not told (section V-B:
+# the paper shows the mass estimate following the surface). They get their own rows but stay out of the
+# pooled "all-tarmac" row.
 # Scenarios whose reported torque and brake data carry the powertrain errors (all of them, realistic errors).
 SUITE = ("lommel", "urban", "rural", "motorway", "washboard", "unmetalled", "payload-step")
 
@@ -88,17 +91,6 @@ class Unit:
 
 
 @dataclass
-class RunStats:
-    mass_err_pct: np.ndarray  # |err| % after settling, 1 Hz
-    t_within_s: float  # nan if never
-    grad_sq_sum: float
-    grad_n: int
-    settled_mean_kg: float
-    paused: int
-    moving: int
-
-
-@dataclass
 class UnitResult:
     unit: Unit
     stats: dict[str, tuple[RunStats, RunStats]]  # estimator -> (plain, ballasted)
@@ -118,6 +110,15 @@ def estimator_vehicle(config: Any) -> Any:
     return config.vehicle
 
 
+def stated_accuracy(vehicle: Any, b_pct: float) -> Any:
+    """The vehicle as a user who knows the ECU's torque specification would configure it for a drive with a
+    torque scale error of b %: a torque accuracy (1σ) whose 2σ covers b, on top of the configured one."""
+    if b_pct == 0.0:
+        return vehicle
+    return dataclasses.replace(
+        vehicle, torque_accuracy_pct=math.hypot(vehicle.torque_accuracy_pct, abs(b_pct) / 2.0))
+
+
 def apply_overrides(config: Any, overrides: Iterable[tuple[str, str, Any]]) -> tuple[Any, Any, Any]:
     est, sup, out = config.estimator, config.supervisor, config.output
     for section, key, value in overrides:
@@ -132,40 +133,15 @@ def apply_overrides(config: Any, overrides: Iterable[tuple[str, str, Any]]) -> t
     return est, sup, out
 
 
-def run_stats(truth: dict[str, np.ndarray], est_out: np.ndarray, dt: float, settle_s: float) -> RunStats:
-    m_true = truth["mass_kg"]
-    v = truth["v_mps"]
-    m_hat = est_out[:, 0]
-    err = np.abs(m_hat - m_true) / m_true * 100.0
-    driving = np.cumsum(v > 0.5) * dt
-    settled = driving >= settle_s
-    step = max(round(1.0 / dt), 1)
-    idx = np.nonzero(settled)[0][::step]
-    e_settled = err[idx]
-    e_settled = np.where(np.isfinite(e_settled), e_settled, 100.0)  # no estimate counts as wrong
-    within = np.nonzero(np.isfinite(err) & (err <= 5.0))[0]
-    t_within = float(within[0] * dt) if len(within) else math.nan
-    g_err = est_out[:, 2] - truth["gradient_pct"]
-    gmask = (v >= 2.0) & (truth["t_s"] >= 30.0)
-    g = g_err[gmask]
-    g = np.where(np.isfinite(g), g, 10.0)
-    moving = v > 0.5
-    sm = m_hat[settled]
-    return RunStats(
-        mass_err_pct=e_settled, t_within_s=t_within, grad_sq_sum=float(np.sum(g * g)), grad_n=len(g),
-        settled_mean_kg=float(np.nanmean(sm)) if len(sm) else math.nan,
-        paused=int(np.count_nonzero(est_out[moving, 6] != 0)), moving=int(np.count_nonzero(moving)),
-    )
-
-
 def run_unit(unit: Unit) -> UnitResult:
     """Simulate the unit's two drives and run every estimator over both (in a worker process)."""
     from estimatord.core.estimator import Estimator
+    from estimatord.estimate_out import EstimateBuilder
     from estimatord.sim.scenarios import reference_config, run_scenario
 
     t0 = time.perf_counter()
     config = reference_config()
-    veh = estimator_vehicle(config)
+    veh = stated_accuracy(estimator_vehicle(config), unit.b_pct)
     est_s, sup_s, out_s = apply_overrides(config, unit.overrides)
     base = true_base_mass(veh.mass_kg, unit.seed, unit.scenario)
     runs = [
@@ -178,7 +154,7 @@ def run_unit(unit: Unit) -> UnitResult:
         pair = []
         for r in runs:
             e = Estimator(veh, dataclasses.replace(est_s, method=method), sup_s, out_s, r.available)
-            out = e.run(r.signals)
+            out = EstimateBuilder().decide(e.run(r.signals))
             pair.append(run_stats(r.truth, out, r.dt_s, unit.settle_s))
         stats[method] = (pair[0], pair[1])
     return UnitResult(unit, stats, time.perf_counter() - t0)
@@ -226,6 +202,8 @@ def _row(estimator: str, scenario: str, seed_set: str, b: float, runs: list[tupl
         "gradient_rms_pct": num(math.sqrt(g_sum / g_n)) if g_n else None,
         "ballast_diff_err_kg": num(float(np.mean(diffs))) if diffs else None,
         "paused_share": num(paused / moving) if moving else None,
+        **confidence_figures([s.mass_conf for pair in runs for s in pair], "mass", worst=True),
+        **confidence_figures([s.grad_conf for pair in runs for s in pair], "gradient", worst=False),
     }
 
 
@@ -234,7 +212,8 @@ def aggregate(results: list[UnitResult], ballast_kg: float) -> tuple[list[dict[s
     tarmac, i.e. all but :data:`SURFACE_SCENARIOS`) and extras
     (per-seed ballast differences, runs that never came within 5 %)."""
     groups: dict[tuple[str, str, str, float], list[tuple[RunStats, RunStats]]] = {}
-    extras: dict[str, Any] = {"ballast_diff_per_seed": {}, "never_within_5pct": {}}
+    extras: dict[str, Any] = {"ballast_diff_per_seed": {}, "never_within_5pct": {},
+                              "z_edges": Z_EDGES.tolist(), "mass_z_hist": {}}
     for res in results:
         u = res.unit
         name = u.scenario if u.errors == "realistic" else f"{u.scenario}/clean"
@@ -248,12 +227,25 @@ def aggregate(results: list[UnitResult], ballast_kg: float) -> tuple[list[dict[s
                 round(d, 1) if math.isfinite(d) else None)
             never = sum(1 for s in pair if not math.isfinite(s.t_within_s))
             extras["never_within_5pct"][key] = extras["never_within_5pct"].get(key, 0) + never
+            if u.seed_set == "evaluation" and u.errors == "realistic" and u.b_pct == 0.0:
+                _add_z_hist(extras["mass_z_hist"], est, pair)
     order = {n: i for i, n in enumerate(ESTIMATORS)}
     rows = [_row(e, sc, ss, b, runs, ballast_kg) for (e, sc, ss, b), runs in groups.items()]
     rows.sort(key=lambda r: (r["seed_set"] != "evaluation", r["scenario"] == "all-tarmac",
                              "/clean" in r["scenario"], r["scenario"], r["torque_scale_error_pct"],
                              order.get(r["estimator"], 99)))
     return rows, extras
+
+
+#: Bins of the calibration histogram: mass error / σ after settling (evaluation seeds, realistic, b = 0).
+Z_EDGES = np.arange(-6.0, 6.01, 0.25)
+
+
+def _add_z_hist(hists: dict[str, list[int]], est: str, pair: tuple[RunStats, RunStats]) -> None:
+    z = np.clip(np.concatenate([s.mass_conf.z for s in pair]), Z_EDGES[0], Z_EDGES[-1])
+    counts, _ = np.histogram(z, bins=Z_EDGES)
+    old = hists.get(est)
+    hists[est] = (counts if old is None else np.asarray(old) + counts).astype(int).tolist()
 
 
 @dataclass
@@ -289,68 +281,6 @@ def run_bench(plan: BenchPlan, seed_sets: Sequence[str] = ("tuning", "evaluation
     outcome = BenchOutcome(rows, extras, plan, time.perf_counter() - t0, len(units), overrides)
     outcome.checks = check_bars(rows)
     return outcome
-
-
-def _get(rows: list[dict[str, Any]], est: str, sc: str, ss: str, b: float) -> dict[str, Any] | None:
-    for r in rows:
-        if (r["estimator"], r["scenario"], r["seed_set"], r["torque_scale_error_pct"]) == (est, sc, ss, b):
-            return r
-    return None
-
-
-def check_bars(rows: list[dict[str, Any]], seed_set: str = "evaluation") -> list[dict[str, Any]]:
-    """The issue's bar, checked on the given seed set: one entry per claim, with the figures and pass/fail."""
-    checks: list[dict[str, Any]] = []
-
-    def add(claim: str, ok: bool | None, detail: str) -> None:
-        checks.append({"claim": claim, "pass": ok, "detail": detail})
-
-    mine = [r for r in rows if r["seed_set"] == seed_set]
-    scen = sorted({r["scenario"] for r in mine if "/clean" not in r["scenario"]})
-    bs = sorted({r["torque_scale_error_pct"] for r in rows if r["seed_set"] == seed_set})
-    for sc in scen:
-        r = _get(rows, "pea", sc, seed_set, 0.0)
-        if r is None:
-            continue
-        med, p95 = r["mass_err_median_pct"], r["mass_err_p95_pct"]
-        add(f"PEA mass error {sc}: median ≤ 2 %, p95 ≤ 5 %",
-            None if med is None else bool(med <= 2.0 and p95 <= 5.0), f"median {med} %, p95 {p95} %")
-        if sc in HILL_SCENARIOS:
-            g = r["gradient_rms_pct"]
-            add(f"PEA gradient RMS {sc} ≤ 0.5 % grade", None if g is None else bool(g <= 0.5), f"{g} % grade")
-        d = r["ballast_diff_err_kg"]
-        add(f"PEA +100 kg ballast difference {sc} within ±40 kg", None if d is None else bool(abs(d) <= 40.0),
-            f"error {d} kg")
-        for b in bs:
-            if b == 0.0:
-                continue
-            rb = _get(rows, "pea", sc, seed_set, b)
-            if rb is None or rb["mass_err_median_pct"] is None or med is None:
-                continue
-            grow = rb["mass_err_median_pct"] - med
-            add(f"PEA with b = {b:g} % on {sc}: mass error grows ≤ b", bool(grow <= abs(b)),
-                f"median {med} -> {rb['mass_err_median_pct']} % (+{grow:.2f})")
-            if sc in HILL_SCENARIOS and rb["gradient_rms_pct"] is not None:
-                add(f"PEA with b = {b:g} % on {sc}: gradient RMS ≤ 0.5 % grade",
-                    bool(rb["gradient_rms_pct"] <= 0.5), f"{rb['gradient_rms_pct']} % grade")
-            if rb["ballast_diff_err_kg"] is not None:
-                add(f"PEA with b = {b:g} % on {sc}: ballast difference within ±40 kg",
-                    bool(abs(rb["ballast_diff_err_kg"]) <= 40.0), f"error {rb['ballast_diff_err_kg']} kg")
-        others = [_get(rows, e, sc, seed_set, 0.0) for e in ("rls", "kf")]
-        if all(o is not None and o["mass_err_median_pct"] is not None for o in others) and med is not None:
-            worst = min(o["mass_err_median_pct"] for o in others if o is not None)
-            add(f"PEA beats RLS and KF by ≥ 2x on mass error, {sc}", bool(worst >= 2.0 * med),
-                f"PEA {med} %, best of RLS/KF {worst} %")
-    for sc in sorted({r["scenario"] for r in mine if "/clean" in r["scenario"]}):
-        p = _get(rows, "pea", sc, seed_set, 0.0)
-        others = [_get(rows, e, sc, seed_set, 0.0) for e in ("rls", "kf")]
-        if p is None or p["mass_err_median_pct"] is None or any(o is None for o in others):
-            continue
-        best = min(o["mass_err_median_pct"] for o in others if o is not None and o["mass_err_median_pct"]
-                   is not None)
-        add(f"PEA no worse than RLS/KF on clean data, {sc}", bool(p["mass_err_median_pct"] <= best + 0.1),
-            f"PEA {p['mass_err_median_pct']} %, best of RLS/KF {best} %")
-    return checks
 
 
 def write_json(path: str | Path, rows: list[dict[str, Any]]) -> None:

@@ -9,7 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from estimatord.sim.bench import HILL_SCENARIOS, ROW_KEYS, BenchOutcome, estimator_vehicle, true_base_mass
+from estimatord.sim.bench import ROW_KEYS, BenchOutcome, estimator_vehicle, true_base_mass
+from estimatord.sim.bench_claims import HILL_SCENARIOS
 from estimatord.vocab.types import ESTIMATORS, Reason
 
 COLORS = {"pea": "C0", "pea-series": "C1", "rls": "C2", "rls-multi": "C4", "kf": "C3"}
@@ -162,6 +163,33 @@ def _plot_condition(d: _Drives, outdir: Path) -> tuple[str, str]:
             "(Fig. 12, III-C).")
 
 
+def _plot_calibration(extras: dict[str, Any], outdir: Path) -> tuple[str, str] | None:
+    """Mass error / σ against the normal curve: a spread that means what it says puts 95 % within ±2."""
+    import matplotlib.pyplot as plt
+
+    hists, edges = extras.get("mass_z_hist") or {}, np.asarray(extras.get("z_edges") or [])
+    if not hists or len(edges) < 2:
+        return None
+    centres, width = 0.5 * (edges[1:] + edges[:-1]), float(edges[1] - edges[0])
+    fig, ax = plt.subplots(figsize=(9, 4.5))
+    zz = np.linspace(edges[0], edges[-1], 400)
+    ax.plot(zz, np.exp(-0.5 * zz * zz) / np.sqrt(2.0 * np.pi), "k", lw=2, label="normal")
+    inside = []
+    for est, counts in hists.items():
+        c = np.asarray(counts, dtype=float)
+        if c.sum() > 0:
+            ax.step(centres, c / (c.sum() * width), where="mid", color=COLORS.get(est, "C7"), label=est)
+            inside.append(f"{est} {100 * c[np.abs(centres) < 2.0].sum() / c.sum():.0f} %")
+    ax.axvspan(-2.0, 2.0, color="0.9", zorder=0)
+    ax.set_xlabel("mass error / σ (after settling; clipped at ±6)")
+    ax.set_ylabel("density")
+    ax.legend()
+    _save(fig, outdir, "calibration_mass.png")
+    return ("calibration_mass.png",
+            "Calibration of the published mass spread: error/σ after settling, evaluation seeds, realistic "
+            f"errors, b = 0, against the normal curve; within ±2σ: {', '.join(inside)} (normal: 95 %).")
+
+
 def _plots(outdir: Path, seed: int, duration_s: float | None) -> list[tuple[str, str]]:
     """Re-simulate a few evaluation drives and plot estimates against truth. Returns (file, caption)."""
     import matplotlib
@@ -199,7 +227,7 @@ def error_budget(seed: int, scenarios: tuple[str, ...] = ("rural", "urban"), met
                  duration_s: float | None = None, settle_s: float = 120.0) -> list[dict[str, Any]]:
     """Median mass error of ``method`` with all errors on, and with each group of error sources off."""
     from estimatord.core.estimator import Estimator
-    from estimatord.sim.bench import run_stats
+    from estimatord.sim.bench_stats import run_stats
     from estimatord.sim.errors import ErrorModel
     from estimatord.sim.scenarios import reference_config, run_scenario
 
@@ -256,7 +284,10 @@ def write_report(outcome: BenchOutcome, outdir: str | Path, plots: bool = True) 
                  f"first {plan.settle_s:g} s of driving (median, 95th percentile, pooled over seeds and both "
                  "runs); time to first come within 5 %; gradient RMS error at v ≥ 2 m/s after 30 s; ballast "
                  "difference error (estimated heavy − light − 100 kg, mean over seeds); share of moving time "
-                 "paused.\n")
+                 "paused; and what the published status and spread promise (estimatord/sim/bench_stats.py): "
+                 "the share of VALID time with |error| ≤ 2σ, the worst error while VALID, the share of the "
+                 "drive after its first 300 s that is VALID, for mass and gradient. In the b = 5 % rows the "
+                 "configuration states a torque accuracy whose 2σ covers b.\n")
     lines.append("## The bar (evaluation seeds)\n")
     checks = outcome.checks
     met = sum(1 for c in checks if c["pass"])
@@ -291,7 +322,8 @@ def write_report(outcome: BenchOutcome, outdir: str | Path, plots: bool = True) 
         lines.append(f"| {row['variant']} | " + " | ".join(_fmt(row[s]) for s in budget_sc) + " |")
     if plots:
         lines.append("\n## Plots\n")
-        for fname, caption in _plots(d, seed, plan.duration_s):
+        calibration = _plot_calibration(outcome.extras, d)
+        for fname, caption in ([calibration] if calibration else []) + _plots(d, seed, plan.duration_s):
             lines.append(f"![{caption}]({fname})\n\n{caption}\n")
     _ = HILL_SCENARIOS
     p = d / "README.md"

@@ -2,7 +2,8 @@
 
 One tick at monotonic time ``now``: the decoder's snapshot of the inputs (NaN where stale or invalid), one
 step of the estimator (supervisor, PEA, output stage), then the bookkeeping that feeds back into the
-estimator: a door opened at standstill or the ignition switched on makes the mass on the bus a prior again
+estimator: a door opened at standstill, the ignition switched on or, where no door signal is mapped, a stop of
+``output.load_change_stop_s`` makes the mass on the bus a prior again
 (``Estimator.restore`` with the current value, spread widened by the core), and the "restored" flag of the
 mass frame clears after :data:`RESTORE_CONFIRM_S` of unpaused adaptation.
 
@@ -111,6 +112,7 @@ class TickPipeline:
         self.adapted_total_s = 0.0
         self._prev_door = 0.0
         self._prev_ign = math.nan
+        self._standing_s = 0.0
 
     # ----------------------------------------------------------------------------------------- restore --
     def restore(
@@ -156,8 +158,9 @@ class TickPipeline:
         return False
 
     def _door_ignition_trigger(self, inputs: np.ndarray) -> str | None:
-        """A door opened at standstill, or the ignition switched on: the payload may have changed."""
-        trigger = None
+        """A door opened at standstill, the ignition switched on, or (without a door signal) a standstill
+        of ``output.load_change_stop_s``: the payload may have changed."""
+        trigger = self._long_stop_trigger(inputs[IN_V])
         if self._available[IN_DOOR_OPEN]:
             door = inputs[IN_DOOR_OPEN]
             v = inputs[IN_V]
@@ -172,6 +175,18 @@ class TickPipeline:
             if math.isfinite(ign):
                 self._prev_ign = ign
         return trigger
+
+    def _long_stop_trigger(self, v: float) -> str | None:
+        """Without a door signal a long stop is the only hint that the load may have changed."""
+        if self._available[IN_DOOR_OPEN] or not math.isfinite(v):
+            return None
+        if abs(v) >= STANDSTILL_MPS:
+            self._standing_s = 0.0
+            return None
+        limit = self.config.output.load_change_stop_s
+        before = self._standing_s
+        self._standing_s += self.dt
+        return "long stop" if before < limit <= self._standing_s else None
 
     def _mass_suspect(self, trigger: str, row: np.ndarray) -> TickEvent | None:
         """Make the current mass a prior again (spread widened by the core), flag it restored."""

@@ -3,6 +3,7 @@ estimates from the simulator's traffic, the display node decodes the broadcast, 
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 
@@ -64,3 +65,20 @@ def test_demo_unknown_scenario() -> None:
         timeout=300 * TIMEOUT_SCALE,
     )
     assert res.returncode == 2 and "nowhere" in res.stderr
+
+
+def test_the_readme_demo_never_shows_valid_with_the_truth_outside_its_band() -> None:
+    """The README's first command (scripts/run-demo: the default scenario and seed) on a virtual clock: no
+    live line says VALID while the true mass is outside the printed ±2σ band, and the summary, which
+    samples the broadcast every 0.1 s, counts none either."""
+    res = subprocess.run(
+        [sys.executable, "-m", "estimatord", "demo", "--clock", "virtual", "--bus", "virtual"],
+        capture_output=True, text=True, timeout=900 * TIMEOUT_SCALE,
+    )
+    assert res.returncode == 0, res.stdout + res.stderr
+    pattern = re.compile(r"mass true\s+(\d+) kg\s+est\s+(\d+) ±\s+(\d+) \(2σ\) (\w+)")
+    lines = [m.groups() for m in map(pattern.search, res.stdout.splitlines()) if m]
+    valid = [(int(t), int(e), int(b)) for t, e, b, status in lines if status == "valid"]
+    assert len(lines) >= 20 and valid, res.stdout
+    assert all(abs(t - e) <= b for t, e, b in valid), valid
+    assert "truth outside the ±2σ band 0.0 % of the time" in res.stdout, res.stdout

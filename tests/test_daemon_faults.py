@@ -4,6 +4,7 @@ says the inputs timed out; the loop keeps ticking and broadcasting."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -11,6 +12,7 @@ import pytest
 from test_daemon_state import frames, named, run_daemon
 
 from estimatord.config import Config, load_config
+from estimatord.io.state import LearnedState, save_state
 from estimatord.vocab.types import EstimateStatus, Reason
 
 
@@ -24,8 +26,13 @@ def test_stale_inputs_hold_the_mass_and_invalidate_the_gradient(cfg: Config, tmp
 
     res = scenarios.run_scenario("motorway", 1, config=cfg, duration_s=90.0)
     sig = np.asarray(res.signals)
+    # A saved mass close to the truth, trusted as saved (no widening): VALID by the band rule from the start.
+    trusted = dataclasses.replace(cfg, output=dataclasses.replace(cfg.output, restored_std_widen_kg=0.0))
+    p = tmp_path / "state.json"
+    save_state(p, LearnedState(float(res.truth["mass_kg"][0]), 30.0, cfg.fingerprint(), saved_at_unix=1.7e9,
+                               adapted_s=100.0))
     # 90 s of driving, then the bus goes silent for 3 s (the daemon runs 93 s of estimator time).
-    run = run_daemon(cfg, tmp_path / "state.json", 93.0, signals=sig)
+    run = run_daemon(trusted, p, 93.0, signals=sig)
     assert run.rc == 0
     mass = frames(run, "mass")
     grad = frames(run, "gradient")

@@ -6,6 +6,7 @@ run together; a door opening at standstill makes the mass a prior again."""
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import io
 import json
 import math
@@ -232,3 +233,25 @@ def test_stale_temporary_files_are_removed_at_start_and_said_so(cfg: Config, tmp
     assert not stale.exists()
     assert [e["path"] for e in named(run, "state_temp_removed")] == [str(stale)]
     assert named(run, "state_restored")  # the real state file was left alone and restored
+
+
+def test_without_a_door_signal_a_long_stop_makes_the_mass_suspect(cfg: Config, tmp_path: Path) -> None:
+    """No door mapped: a standstill of output.load_change_stop_s is the hint that the load may have changed
+    (the mass band widens, status by the one rule); a shorter stop is not."""
+    no_door = dataclasses.replace(
+        cfg, inputs={k: v for k, v in cfg.inputs.items() if k != "door_open"},
+        output=dataclasses.replace(cfg.output, load_change_stop_s=2.0),
+    )
+    p = tmp_path / "state.json"
+    save_state(p, _state(no_door))
+    n = 400  # 4 s parked: the stop reaches 2 s once
+    sig = np.full((n, N_INPUTS), np.nan)
+    sig[:, IN_V] = 0.0
+    sig[:, IN_GEAR] = 0.0
+    sig[:, IN_IGNITION] = 1.0
+    run = run_daemon(no_door, p, 4.0, signals=sig)
+    assert run.rc == EXIT_OK
+    ev = named(run, "mass_suspect")
+    assert [e["reason"] for e in ev] == ["long stop"], [e["event"] for e in run.events]
+    short = run_daemon(dataclasses.replace(no_door, output=cfg.output), p, 4.0, signals=sig)
+    assert not named(short, "mass_suspect")

@@ -13,6 +13,7 @@ flag and the input-timeout bit exactly.
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import io
 import json
 import math
@@ -182,7 +183,10 @@ def _quantum(cfg: Config, role: str, name: str) -> float:
 
 
 def test_replay_equals_the_daemons_broadcast_frame_by_frame(tmp_path: Path) -> None:
-    cfg = load_config(None)
+    # A restored mass trusted as saved (no widening): VALID by the band rule from the start, so the input
+    # gap at 35 s shows HELD whatever the drive has taught the estimator by then.
+    base = load_config(None)
+    cfg = dataclasses.replace(base, output=dataclasses.replace(base.output, restored_std_widen_kg=0.0))
     frames = frames_from_signals(cfg, synthetic_signals(cfg, DRIVE_S, door_stop_s=4.0), drop_every=89)
     state = tmp_path / "state.json"
     saved = LearnedState(2150.0, 20.0, cfg.fingerprint(), saved_at_unix=1.7e9, adapted_s=100.0)

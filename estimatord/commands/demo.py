@@ -253,7 +253,7 @@ class LiveDrive:
         self.decoder = OutputDecoder(config)
         self.progress = PlayerProgress()
         self.view = LiveView(out)
-        self.errors: list[tuple[float, float, float, float, float]] = []  # t, errors, statuses
+        self.errors: list[tuple[float, ...]] = []  # t, errors, statuses, mass spread
 
     def close(self) -> None:
         self.display_bus.shutdown()
@@ -304,15 +304,15 @@ class LiveDrive:
         em, sm = m.get("value", math.nan), m.get("std", math.nan)
         eg, sg = g.get("value", math.nan), g.get("std", math.nan)
         self.errors.append(
-            (float(drive.t_s[k]), em - tm, eg - tg, m.get("status", math.nan), g.get("status", math.nan))
+            (float(drive.t_s[k]), em - tm, eg - tg, m.get("status", math.nan), g.get("status", math.nan), sm)
         )
         restored = " restored" if m.get("restored", 0.0) == 1.0 else ""
         ms, gs = _status(m.get("status", math.nan)), _status(g.get("status", math.nan))
         line = (
             f"t {drive.t_s[k]:6.0f} s  v {drive.v_mps[k] * 3.6:5.1f} km/h │ "
-            f"mass true {tm:6.0f} kg  est {_fmt(em, '6.0f')} ± {_fmt(sm, '4.0f')} "
+            f"mass true {tm:6.0f} kg  est {_fmt(em, '6.0f')} ± {_fmt(2.0 * sm, '4.0f')} (2σ) "
             f"{ms}{restored} │ "
-            f"gradient true {tg:+6.2f} %  est {_fmt(eg, '+6.2f')} ± {_fmt(sg, '4.2f')} {gs}"
+            f"gradient true {tg:+6.2f} %  est {_fmt(eg, '+6.2f')} ± {_fmt(2.0 * sg, '4.2f')} (2σ) {gs}"
         )
         self.view.show(line, float(drive.t_s[k]))
 
@@ -320,7 +320,7 @@ class LiveDrive:
 def _summary(out: TextIO, drive: Drive, daemon: Any, errors: Sequence[tuple[float, ...]], prog: Any) -> None:
     from estimatord.vocab.types import EstimateStatus
 
-    arr = np.array(errors, dtype=float) if errors else np.zeros((0, 5))
+    arr = np.array(errors, dtype=float) if errors else np.zeros((0, 6))
     valid_m = arr[:, 3] == EstimateStatus.VALID if len(arr) else np.zeros(0, bool)
     valid_g = arr[:, 4] == EstimateStatus.VALID if len(arr) else np.zeros(0, bool)
     lines = ["", f"summary of {drive.name!r}:"]
@@ -332,6 +332,10 @@ def _summary(out: TextIO, drive: Drive, daemon: Any, errors: Sequence[tuple[floa
             f"valid {100 * valid_m.mean():.0f} % of the drive"
             + (f", first valid at {arr[valid_m][0, 0]:.0f} s" if valid_m.any() else "")
         )
+        if valid_m.any():
+            outside = np.abs(arr[valid_m, 1]) > 2.0 * arr[valid_m, 5]
+            lines.append(
+                f"  mass while valid: truth outside the ±2σ band {100 * outside.mean():.1f} % of the time")
         if valid_g.any():
             rms = math.sqrt(float(np.nanmean(arr[valid_g, 2] ** 2)))
             lines.append(

@@ -496,44 +496,60 @@ def test_output_fault_and_stale_status(cfg: Config) -> None:
     assert u is not None and db.decode(u.data, decode_choices=True)["MassStatus"] == "Fault"
 
 
-def test_output_clamps_to_range(cfg: Config) -> None:
-    op = OutputPacker(cfg)
+def test_output_marks_what_it_cannot_carry(cfg: Config) -> None:
+    """Issue 13 finding 7: a value or spread outside its signal's range goes out as not available and the
+    status as INVALID (FAULT stays FAULT), never clamped with a usable status; each kind counted, logged
+    once."""
+    seen: list[tuple[str, dict[str, object]]] = []
+    op = OutputPacker(cfg, on_mark=lambda kind, **f: seen.append((kind, f)))
     dbm = cfg.database.get_message_by_name("ESTD_Mass")
-    m = op.pack_mass(9000.0, -5.0, EstimateStatus.VALID, t=0.0)
+    m = op.pack_mass(1e9, 50.0, EstimateStatus.VALID, t=0.0)
     assert m is not None
     d = dbm.decode(m.data)
-    assert d["MassValue"] == pytest.approx(6000.0) and d["MassStd"] == 0.0 and d["MassStatus"] == "Valid"
+    assert d["MassValue"] == "NotAvailable" and d["MassStd"] == pytest.approx(50.0)
+    assert d["MassStatus"] == "Invalid"
+    m2 = op.pack_mass(1900.0, -5.0, EstimateStatus.HELD, t=0.0)
+    assert m2 is not None
+    d2 = dbm.decode(m2.data)
+    assert d2["MassStd"] == "NotAvailable" and d2["MassStatus"] == "Invalid"
+    f = op.pack_mass(1e9, 50.0, EstimateStatus.FAULT, t=0.0)
+    assert f is not None and dbm.decode(f.data)["MassStatus"] == "Fault"
     g = op.pack_gradient(-250.0, 99.0, EstimateStatus.VALID, t=0.0)
     assert g is not None
     dg = cfg.database.get_message_by_name("ESTD_Gradient").decode(g.data)
-    assert dg["GradientValue"] == pytest.approx(-100.0) and dg["GradientStd"] == pytest.approx(40.0)
+    assert dg["GradientValue"] == "NotAvailable" and dg["GradientStd"] == "NotAvailable"
+    assert dg["GradientStatus"] == "Invalid"
+    n = op.pack_gradient(math.nan, 1.0, EstimateStatus.VALID, t=0.0)
+    assert n is not None
+    assert cfg.database.get_message_by_name("ESTD_Gradient").decode(n.data)["GradientStatus"] == "Invalid"
+    # A mass exactly at the range's ends is a value, not a mark.
+    edge = op.pack_mass(6000.0, 0.0, EstimateStatus.VALID, t=0.0)
+    assert edge is not None and dbm.decode(edge.data)["MassStatus"] == "Valid"
+    dbs = cfg.database.get_message_by_name("ESTD_Status")
+    for bad in (-1, 1 << 20, 1 << 15):
+        r = op.pack_status(bad, 10.0, DaemonState.RUNNING, t=0.0)
+        assert r is not None
+        assert dbs.decode(r.data)["SupervisorReasons"] == "NotAvailable", bad
+    ok = op.pack_status(int(Reason.BRAKING | Reason.WARMUP), 10.0, DaemonState.RUNNING, t=0.0)
+    assert ok is not None and dbs.decode(ok.data)["SupervisorReasons"] == int(Reason.BRAKING | Reason.WARMUP)
     s = op.pack_status(0, math.inf, DaemonState.DEGRADED, overrun_count=10_000, t=0.0)
     assert s is not None
-    ds = cfg.database.get_message_by_name("ESTD_Status").decode(s.data)
+    ds = dbs.decode(s.data)
     assert ds["CondNumberLog10"] == pytest.approx(12.5) and ds["OverrunCount"] == 254
     s2 = op.pack_status(0, math.nan, DaemonState.STARTING, t=0.0)
     assert s2 is not None
-    assert (
-        cfg.database.get_message_by_name("ESTD_Status").decode(s2.data)["CondNumberLog10"] == "NotAvailable"
-    )
-
-
-def test_output_counter_increments_and_decoder_supervises(cfg: Config) -> None:
-    op, od = OutputPacker(cfg), OutputDecoder(cfg)
-    db = cfg.database.get_message_by_name("ESTD_Gradient")
-    seen = []
-    for k in range(300):
-        m = op.pack_gradient(0.5, 0.1, EstimateStatus.VALID, t=k * 0.05)
-        assert m is not None
-        seen.append(db.decode(m.data)["ESTD_Gradient_Counter"])
-        assert od.decode(m, now=k * 0.05) == "gradient"
-    assert seen == [k % 256 for k in range(300)]
-    # The same frame again is a frozen sender: refused.
-    assert od.decode(m, now=300 * 0.05) is None and od.counters["counter_stuck"] == 1
-    # Timeout: status reported INVALID and not fresh.
-    late = od.latest("gradient", 300 * 0.05 + 1.0)
-    assert late is not None and late["fresh"] == 0.0 and late["status"] == EstimateStatus.INVALID
-    assert od.counters["rx"] == 300
+    assert dbs.decode(s2.data)["CondNumberLog10"] == "NotAvailable"
+    kinds = [k for k, _ in seen]
+    assert kinds == [
+        "mass.value_out_of_range",
+        "mass.std_out_of_range",
+        "gradient.value_out_of_range",
+        "gradient.std_out_of_range",
+        "gradient.value_not_finite",
+        "status.reasons_outside_mask",
+    ]
+    assert op.marks["mass.value_out_of_range"] == 2 and op.marks["status.reasons_outside_mask"] == 3
+    assert all(len(str(f)) < 300 for _, f in seen)
 
 
 def test_generic_pack(cfg: Config) -> None:

@@ -1,18 +1,22 @@
 """The sending side: values -> frames with alive counter and checksum, as opendbc's packer does.
 
 :class:`OutputPacker` packs estimatord's output frames: it fills the alive counter and the checksum itself,
-clamps each value into its signal's range, and cannot put a NaN on the bus: a non-finite value goes out as the
-signal's "not available" raw value, and the frame's status as INVALID (or FAULT). :class:`InputPacker` is the
-same for the input frames (simulator, player, HIL tools): physical SI inputs -> frames at each message's cycle
-time, with the configuration's unit conversions applied in reverse. Every frame is stamped with the time the
-caller passes (its own clock: the daemon's loop time, the simulator's drive time).
+and never sends a value it cannot carry with a usable status: a non-finite value or spread, or one outside
+its signal's range, goes out as the signal's "not available" raw value and the frame's status as INVALID
+(FAULT stays FAULT); reasons outside the :class:`Reason` bitmask go out as not available. Each such mark is
+counted by kind and reported once per kind (``on_mark``): the core bounds its outputs, the edge does not
+trust it. :class:`InputPacker` is the same for the input frames (simulator, player, HIL tools): physical SI
+inputs -> frames at each message's cycle time, with the configuration's unit conversions applied in reverse,
+values clamped into the DBC ranges. Every frame is stamped with the time the caller passes (its own clock:
+the daemon's loop time, the simulator's drive time).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
-from typing import Any
+from collections import Counter
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Final
 
 import can
 import cantools
@@ -21,7 +25,12 @@ import numpy as np
 from estimatord.config import Config, InputMapping
 from estimatord.io.dbc import OUTPUT_FRAMES, not_available_raws, signal_range
 from estimatord.io.message_layout import checksum_for, raw_limits
-from estimatord.vocab.types import DaemonState, EstimateStatus
+from estimatord.vocab.types import DaemonState, EstimateStatus, Reason
+
+#: Every bit a :class:`Reason` may set; anything else in a reasons value is not a reason.
+REASON_MASK: Final = sum(int(r) for r in Reason)
+#: Statuses that tell a receiver it may use the value: a value the encoder cannot carry must not keep one.
+_USABLE: Final = (EstimateStatus.CONVERGING, EstimateStatus.VALID, EstimateStatus.HELD)
 
 
 class _TxMessage:
@@ -62,6 +71,19 @@ class _TxMessage:
         raw = round((phys - s.offset) / s.scale)
         lo, hi = self.raw_range[name]
         return min(max(raw, lo), hi)
+
+    def raw_exact(self, name: str, phys: float) -> int | None:
+        """Physical value -> raw integer, or None when it is not finite or outside the signal's range."""
+        if not math.isfinite(phys):
+            return None
+        s = self.signals[name]
+        raw = round((phys - s.offset) / s.scale)
+        lo, hi = self.raw_range[name]
+        return raw if lo <= raw <= hi else None
+
+    def not_available(self, name: str) -> int:
+        na = self.na[name]
+        return na if na is not None else self.defaults[name]
 
     def encode(self, raw: Mapping[str, int], timestamp: float) -> can.Message:
         """One frame of ``raw`` values (the rest at their defaults), the next alive counter, checksummed."""
@@ -177,20 +199,27 @@ def _cond_log10(cond: float, lo: float, hi: float) -> float:
 
 
 class OutputPacker:
-    """estimatord's estimates -> output frames with counter and checksum; never a NaN on the bus unmarked.
+    """estimatord's estimates -> output frames with counter and checksum; nothing unusable goes out usable.
 
     Every ``pack_*`` returns one ``can.Message`` (or None when that output is disabled in the configuration).
-    A non-finite value or spread goes out as the signal's "not available" raw value and forces the status to
-    INVALID (FAULT stays FAULT). ``t`` is the frame's timestamp, on the caller's clock.
+    A non-finite or out-of-range value or spread goes out as the signal's "not available" raw value and forces
+    the status to INVALID (FAULT stays FAULT). ``t`` is the frame's timestamp, on the caller's clock.
+
+    ``marks`` counts what the encoder marked, by kind (``mass.value_out_of_range``,
+    ``gradient.std_not_finite``, ``status.reasons_outside_mask``, ...); ``on_mark(kind, **fields)`` is called
+    on the first of each kind. A NaN with a status that is not usable anyway (INIT before the first estimate)
+    is the normal "no value" and is not a mark; an out-of-range value always is.
     """
 
-    def __init__(self, config: Config) -> None:
+    def __init__(self, config: Config, on_mark: Callable[..., object] | None = None) -> None:
         self.config = config
         self._tx: dict[str, _TxMessage] = {}
         self._signals: dict[str, Mapping[str, str]] = {}
         for role, frame in config.outputs.items():
             self._tx[role] = _TxMessage(config, frame.message)
             self._signals[role] = frame.signals
+        self.marks: Counter[str] = Counter()
+        self._on_mark = on_mark
 
     @property
     def roles(self) -> list[str]:
@@ -199,14 +228,26 @@ class OutputPacker:
     def cycle_time_s(self, role: str) -> float:
         return self.config.outputs[role].cycle_time_s
 
-    def _put(self, tx: _TxMessage, raw: dict[str, int], signal: str, phys: float) -> bool:
-        r = tx.raw_of(signal, phys)
-        if r is None:
-            na = tx.na[signal]
-            raw[signal] = na if na is not None else tx.defaults[signal]
-            return False
-        raw[signal] = r
-        return True
+    def _mark(self, kind: str, **fields: Any) -> None:
+        self.marks[kind] += 1
+        if self.marks[kind] == 1 and self._on_mark is not None:
+            self._on_mark(kind, **fields)
+
+    def _put(
+        self, tx: _TxMessage, raw: dict[str, int], role: str, field: str, phys: float, usable: bool
+    ) -> bool:
+        """Put one value (or "not available"); False when the frame's status must not stay usable."""
+        signal = self._signals[role][field]
+        r = tx.raw_exact(signal, phys)
+        if r is not None:
+            raw[signal] = r
+            return True
+        raw[signal] = tx.not_available(signal)
+        if math.isfinite(phys):
+            self._mark(f"{role}.{field}_out_of_range", value=f"{phys:.6g}", signal=signal)
+        elif usable:
+            self._mark(f"{role}.{field}_not_finite", value=f"{phys:.6g}", signal=signal)
+        return False
 
     def _estimate(
         self,
@@ -220,19 +261,27 @@ class OutputPacker:
         tx = self._tx.get(role)
         if tx is None:
             return None
-        sig = self._signals[role]
-        raw: dict[str, int] = {}
-        ok = self._put(tx, raw, sig["value"], value)
-        ok &= self._put(tx, raw, sig["std"], std)
         try:
             st = EstimateStatus(int(status))
         except (ValueError, OverflowError):
             st = EstimateStatus.FAULT  # an unknown or non-finite status is itself a fault
+        usable = st in _USABLE
+        raw: dict[str, int] = {}
+        ok = self._put(tx, raw, role, "value", value, usable)
+        ok &= self._put(tx, raw, role, "std", std, usable)
         if st is not EstimateStatus.FAULT and not ok:
             st = EstimateStatus.INVALID
-        raw[sig["status"]] = int(st)
+        raw[self._signals[role]["status"]] = int(st)
         raw.update(extra)
         return tx.encode(raw, t)
+
+    def _reasons_raw(self, tx: _TxMessage, signal: str, reasons: float) -> int:
+        """The reasons bitmask, or "not available" for anything that is not one (negative, unknown bits)."""
+        r = float(reasons)
+        if math.isfinite(r) and r == int(r) and int(r) >= 0 and not int(r) & ~REASON_MASK:
+            return int(r)
+        self._mark("status.reasons_outside_mask", value=f"{r:.6g}", signal=signal)
+        return tx.not_available(signal)
 
     def pack_mass(
         self,
@@ -270,12 +319,11 @@ class OutputPacker:
             return None
         sig = self._signals["status"]
         raw: dict[str, int] = {}
-        lo_r, hi_r = tx.raw_range[sig["reasons"]]
-        reasons_i = int(reasons) if isinstance(reasons, int) or math.isfinite(reasons) else hi_r
-        raw[sig["reasons"]] = min(max(reasons_i, lo_r), hi_r)
+        raw[sig["reasons"]] = self._reasons_raw(tx, sig["reasons"], reasons)
         cs = tx.signals[sig["cond_log10"]]
         rng = signal_range(cs) or (0.0, 12.5)
-        self._put(tx, raw, sig["cond_log10"], _cond_log10(float(cond), rng[0], rng[1]))
+        cond_raw = tx.raw_of(sig["cond_log10"], _cond_log10(float(cond), rng[0], rng[1]))  # clamped: a level
+        raw[sig["cond_log10"]] = cond_raw if cond_raw is not None else tx.not_available(sig["cond_log10"])
         try:
             state = DaemonState(int(daemon_state))
         except (ValueError, OverflowError):

@@ -168,11 +168,11 @@ def test_negative_and_inconsistent_mass_bounds(tmp_path: Path) -> None:
     doc = ref()
     doc["vehicle"]["mass_min_kg"] = -100.0
     (e,) = errors_of(write(tmp_path, doc))
-    assert "vehicle.mass_min_kg" in e and "positive" in e
+    assert "vehicle.mass_min_kg: -100 is outside the legal range [50, 100000]" in e
     doc = ref()
     doc["vehicle"]["mass_min_kg"] = 2500.0  # above nominal
     (e,) = errors_of(write(tmp_path, doc, "b.yaml"))
-    assert "mass bounds inconsistent" in e and "2500.0 <= 1900.0" in e
+    assert "mass bounds inconsistent" in e and "2500 < 1900" in e
 
 
 @pytest.mark.parametrize(
@@ -202,7 +202,7 @@ def test_unknown_keys(tmp_path: Path, section: str | None, key: str, expected: s
         ("bus", "bitrate", 500.5, "must be an integer"),
         ("estimator", "method", "magic", "unknown method"),
         ("logging", "format", "xml", "must be auto, json or console"),
-        ("vehicle", "driveline_efficiency", 1.2, "must be in (0, 1]"),
+        ("vehicle", "driveline_efficiency", 1.2, "1.2 is outside the legal range (0, 1]"),
         ("vehicle", "gear_ratios", [1.0, 2.0], "must decrease"),
     ],
 )
@@ -226,7 +226,7 @@ def test_all_problems_collected_not_just_the_first(tmp_path: Path) -> None:
     for needle in (
         "inputs.engine_torque_nm.signal",
         "vehicle.drag_coefficient: missing",
-        "vehicle.mass_min_kg: must be positive",
+        "vehicle.mass_min_kg: -1 is outside the legal range",
         "bus.bitrat: unknown key",
         "inputs.wheel_speed_fx_mps: unknown input",
         "messages.ESP_Brake.checksum.scheme: unknown scheme",

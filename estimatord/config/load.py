@@ -7,12 +7,14 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Final
 
+from estimatord.config.coerce import excerpt
 from estimatord.config.context import LoadContext
 from estimatord.config.errors import ConfigError
 from estimatord.config.fingerprint import fingerprint
 from estimatord.config.inputs import build_inputs
 from estimatord.config.messages import build_messages
 from estimatord.config.outputs import build_outputs
+from estimatord.config.ranges import range_problems
 from estimatord.config.schema import LOG_FORMATS, LOG_LEVELS, BusConfig, Config, LoggingConfig, StateConfig
 from estimatord.config.vehicle import build_vehicle
 from estimatord.config.yaml_load import default_config_path, read_yaml
@@ -92,14 +94,13 @@ def _build_settings(ctx: LoadContext, raw: Mapping[str, Any]) -> dict[str, Any]:
     s: dict[str, Any] = {"bus": ctx.build_dataclass(BusConfig, ctx.section(raw, "bus"), "bus")}
     s["dbc_paths"] = ctx.load_dbcs(raw.get("dbc"))
     s["vehicle"] = build_vehicle(ctx, ctx.section(raw, "vehicle", required=True))
-    estimator = ctx.build_dataclass(EstimatorSettings, ctx.section(raw, "estimator"), "estimator")
+    estimator = _build_ranged(ctx, raw, EstimatorSettings, "estimator")
     if estimator is not None and estimator.method not in ESTIMATORS:
-        ctx.err("estimator.method", f"unknown method {estimator.method!r}; one of {', '.join(ESTIMATORS)}")
-    if estimator is not None and not estimator.rate_hz > 0:
-        ctx.err("estimator.rate_hz", "must be positive")
+        choices = ", ".join(ESTIMATORS)
+        ctx.err("estimator.method", f"unknown method {excerpt(estimator.method)}; one of {choices}")
     s["estimator"] = estimator
-    s["supervisor"] = ctx.build_dataclass(SupervisorSettings, ctx.section(raw, "supervisor"), "supervisor")
-    s["output"] = ctx.build_dataclass(OutputSettings, ctx.section(raw, "output"), "output")
+    s["supervisor"] = _build_ranged(ctx, raw, SupervisorSettings, "supervisor")
+    s["output"] = _build_ranged(ctx, raw, OutputSettings, "output")
     state = ctx.build_dataclass(StateConfig, ctx.section(raw, "state"), "state")
     if state is not None:
         sp = ctx.expand_path(state.path, "state.path")
@@ -108,8 +109,17 @@ def _build_settings(ctx: LoadContext, raw: Mapping[str, Any]) -> dict[str, Any]:
     logging_cfg = ctx.build_dataclass(LoggingConfig, ctx.section(raw, "logging"), "logging")
     if logging_cfg is not None:
         if logging_cfg.format not in LOG_FORMATS:
-            ctx.err("logging.format", f"must be auto, json or console, got {logging_cfg.format!r}")
+            ctx.err("logging.format", f"must be auto, json or console, got {excerpt(logging_cfg.format)}")
         if logging_cfg.level.upper() not in LOG_LEVELS:
-            ctx.err("logging.level", f"unknown level {logging_cfg.level!r}")
+            ctx.err("logging.level", f"unknown level {excerpt(logging_cfg.level)}")
     s["logging"] = logging_cfg
     return s
+
+
+def _build_ranged(ctx: LoadContext, raw: Mapping[str, Any], cls: type, section: str) -> Any:
+    """A settings section by field name, every numeric value checked against its legal range."""
+    built = ctx.build_dataclass(cls, ctx.section(raw, section), section)
+    if built is not None:
+        for key, problem in range_problems(section, built):
+            ctx.err(key, problem)
+    return built

@@ -5,24 +5,11 @@ from __future__ import annotations
 import dataclasses
 import itertools
 from collections.abc import Mapping
-from typing import Any, Final
+from typing import Any
 
 from estimatord.config.context import LoadContext
+from estimatord.config.ranges import MAX_GEARS, range_problems
 from estimatord.vocab.vehicle import VehicleParams
-
-POSITIVE_FIELDS: Final = (
-    "mass_kg",
-    "mass_min_kg",
-    "mass_max_kg",
-    "drag_coefficient",
-    "frontal_area_m2",
-    "air_density_kg_m3",
-    "wheel_radius_m",
-    "final_drive_ratio",
-    "brake_gain_n_per_bar",
-    "reverse_ratio",
-)
-NON_NEGATIVE_FIELDS: Final = ("rolling_resistance", "viscous_loss_n_s_m")
 
 
 def build_vehicle(ctx: LoadContext, raw: Mapping[str, Any]) -> VehicleParams | None:
@@ -34,35 +21,23 @@ def build_vehicle(ctx: LoadContext, raw: Mapping[str, Any]) -> VehicleParams | N
         if f.name not in d and f.default is not dataclasses.MISSING:
             d[f.name] = f.default
     bad = len(ctx.errors)
-    _check_signs(ctx, d)
     _check_ranges(ctx, d)
     _check_gears(ctx, d)
     return v if len(ctx.errors) == bad else None
 
 
-def _check_signs(ctx: LoadContext, d: Mapping[str, Any]) -> None:
-    for k in POSITIVE_FIELDS:
-        if k in d and not d[k] > 0:
-            ctx.err(f"vehicle.{k}", f"must be positive, got {d[k]}")
-    for k in NON_NEGATIVE_FIELDS:
-        if k in d and d[k] < 0:
-            ctx.err(f"vehicle.{k}", f"must not be negative, got {d[k]}")
-    masses = [float(d.get(k) or 0.0) for k in ("mass_min_kg", "mass_kg", "mass_max_kg")]
-    if all(m > 0 for m in masses) and not masses[0] <= masses[1] <= masses[2]:
+def _check_ranges(ctx: LoadContext, d: Mapping[str, Any]) -> None:
+    for key, problem in range_problems("vehicle", d):
+        ctx.err(key, problem)
+    masses = [d.get(k) for k in ("mass_min_kg", "mass_kg", "mass_max_kg")]
+    lo, mid, hi = (m if isinstance(m, float) and m > 0 else None for m in masses)
+    # Strict: the core's scaled inverse-mass bounds F_ref/mass_max < F_ref/mass < F_ref/mass_min must differ.
+    if lo is not None and mid is not None and hi is not None and not lo < mid < hi:
         ctx.err(
             "vehicle",
-            "mass bounds inconsistent: need mass_min_kg <= mass_kg <= mass_max_kg, got "
-            f"{masses[0]} <= {masses[1]} <= {masses[2]}",
+            "mass bounds inconsistent: need mass_min_kg < mass_kg < mass_max_kg, "
+            f"got {lo:g} < {mid:g} < {hi:g}",
         )
-
-
-def _check_ranges(ctx: LoadContext, d: Mapping[str, Any]) -> None:
-    eta = d.get("driveline_efficiency")
-    if eta is not None and not 0 < eta <= 1:
-        ctx.err("vehicle.driveline_efficiency", f"must be in (0, 1], got {eta}")
-    c_mu = d.get("rolling_resistance")
-    if c_mu is not None and not 0 <= c_mu < 0.1:
-        ctx.err("vehicle.rolling_resistance", f"C_mu must be in [0, 0.1), got {c_mu}")
 
 
 def _check_gears(ctx: LoadContext, d: Mapping[str, Any]) -> None:
@@ -70,8 +45,6 @@ def _check_gears(ctx: LoadContext, d: Mapping[str, Any]) -> None:
     if ratios is not None:
         if not ratios:
             ctx.err("vehicle.gear_ratios", "must list at least one gear ratio")
-        elif any(r <= 0 for r in ratios):
-            ctx.err("vehicle.gear_ratios", "ratios must be positive")
         elif any(a <= b for a, b in itertools.pairwise(ratios)):
             ctx.err("vehicle.gear_ratios", "ratios must decrease from first gear to top gear")
         eq = d.get("gear_equivalent_mass_kg") or ()
@@ -80,6 +53,5 @@ def _check_gears(ctx: LoadContext, d: Mapping[str, Any]) -> None:
                 "vehicle.gear_equivalent_mass_kg",
                 f"needs one entry per gear ({len(ratios)}), got {len(eq)}",
             )
-    g = d.get("max_gradient_pct")
-    if g is not None and not 0 < g <= 100:
-        ctx.err("vehicle.max_gradient_pct", f"must be in (0, 100], got {g}")
+    if ratios is not None and len(ratios) > MAX_GEARS:
+        ctx.err("vehicle.gear_ratios", f"at most {MAX_GEARS} gears, got {len(ratios)}")

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any, Final
 
-from estimatord.config.coerce import MISSING
+from estimatord.config.coerce import MISSING, excerpt
 from estimatord.config.context import LoadContext
 from estimatord.config.schema import CHECKSUM_SCHEMES, ChecksumConfig
 from estimatord.io.dbc import Message, Signal, suggest
@@ -31,7 +31,8 @@ def build_checksum(ctx: LoadContext, msg: Message, raw: Any, key: str, counter: 
     sig = ctx.find_signal(msg, raw.get("signal"), f"{key}.signal")
     scheme = raw.get("scheme")
     if scheme not in CHECKSUM_SCHEMES:
-        ctx.err(f"{key}.scheme", f"unknown scheme {scheme!r}{suggest(str(scheme), CHECKSUM_SCHEMES)}")
+        close = suggest(scheme, CHECKSUM_SCHEMES) if isinstance(scheme, str) else ""
+        ctx.err(f"{key}.scheme", f"unknown scheme {excerpt(scheme)}{close}")
         return MISSING
     if sig is None:
         return MISSING

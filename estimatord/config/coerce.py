@@ -7,37 +7,20 @@ that the loader goes on and collects every problem of the file.
 from __future__ import annotations
 
 import math
-import reprlib
 import types
 import typing
 from collections.abc import Callable
 from typing import Any, Final
+
+from estimatord.vocab.excerpt import EXCERPT_CHARS, excerpt
+
+__all__ = ["EXCERPT_CHARS", "MISSING", "coerce", "excerpt"]
 
 MISSING: Final[Any] = object()
 """What a coercer returns for a value it rejected (the problem is already recorded)."""
 
 ErrorSink = Callable[[str, str], None]
 """``err(key, problem)``: records one problem at a dotted key."""
-
-#: The longest quote of a value in a message: a wrong value is recognised from its start, and a huge one
-#: (a list pasted in the wrong place) must not flood the terminal or the journal.
-EXCERPT_CHARS: Final = 80
-
-
-def _excerpt_repr() -> reprlib.Repr:
-    r = reprlib.Repr()
-    r.maxlevel, r.maxlist, r.maxtuple, r.maxdict, r.maxstring = 3, 8, 8, 8, EXCERPT_CHARS
-    return r
-
-
-_EXCERPT_REPR: Final = _excerpt_repr()
-
-
-def excerpt(value: Any) -> str:
-    """``repr(value)`` cut to about :data:`EXCERPT_CHARS` characters, without building the whole repr."""
-    text = _EXCERPT_REPR.repr(value)
-    return text if len(text) <= EXCERPT_CHARS else text[: EXCERPT_CHARS - 3] + "..."
-
 
 def _is_int(value: Any) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)

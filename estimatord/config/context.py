@@ -14,7 +14,7 @@ from typing import Any
 
 import cantools
 
-from estimatord.config.coerce import MISSING, coerce
+from estimatord.config.coerce import EXCERPT_CHARS, MISSING, coerce, excerpt
 from estimatord.config.yaml_load import expand_env, resolve_path
 from estimatord.io import dbc
 from estimatord.io.dbc import Message, Signal, suggest
@@ -50,7 +50,8 @@ class LoadContext:
     def check_keys(self, mapping: Mapping[str, Any], allowed: Sequence[str], key: str) -> None:
         for k in mapping:
             if not isinstance(k, str) or k not in allowed:
-                self.err(f"{key}.{k}" if key else str(k), f"unknown key{suggest(str(k), allowed)}")
+                name = k if isinstance(k, str) and len(k) <= EXCERPT_CHARS else excerpt(k)
+                self.err(f"{key}.{name}" if key else name, f"unknown key{suggest(name, allowed)}")
 
     def coerce(self, value: Any, tp: Any, key: str) -> Any:
         """See :func:`estimatord.config.coerce.coerce`: MISSING (problem recorded) if it does not fit."""
@@ -90,7 +91,7 @@ class LoadContext:
 
     def expand_path(self, value: Any, key: str) -> Path | None:
         if not isinstance(value, str) or not value:
-            self.err(key, f"must be a path string, got {value!r}")
+            self.err(key, f"must be a path string, got {excerpt(value)}")
             return None
         text, missing = expand_env(value)
         if missing:

@@ -15,6 +15,8 @@ from typing import Final
 
 import cantools
 
+from estimatord.vocab.excerpt import EXCERPT_CHARS, excerpt
+
 Database = cantools.database.can.Database
 Message = cantools.database.can.Message
 Signal = cantools.database.can.Signal
@@ -50,6 +52,7 @@ _NOT_AVAILABLE_RE: Final = re.compile(
 
 def suggest(name: str, candidates: Sequence[str], n: int = 3) -> str:
     """'; closest: A, B' with the closest candidates (difflib), or ''."""
+    name = name[: 2 * EXCERPT_CHARS]  # a pasted blob is no one's misspelling, and difflib is quadratic
     close = difflib.get_close_matches(name, list(candidates), n=n, cutoff=0.5)
     if not close:
         lowered = {c.lower(): c for c in candidates}
@@ -104,21 +107,22 @@ def frame_id_clashes(path: Path, single: Database, seen_ids: dict[int, str]) -> 
 def lookup_message(db: Database, name: object) -> Message | str:
     """The message named ``name``, or the sentence saying it is not there (with the closest names)."""
     if not isinstance(name, str):
-        return f"must be a message name, got {name!r}"
+        return f"must be a message name, got {excerpt(name)}"
     try:
         return db.get_message_by_name(name)
     except KeyError:
         names = [m.name for m in db.messages]
-        return f"message {name!r} not in the DBC{suggest(name, names)}"
+        return f"message {excerpt(name)} not in the DBC{suggest(name, names)}"
 
 
 def lookup_signal(db: Database, msg: Message, name: object) -> Signal | str:
     """The signal ``name`` of ``msg``, or the sentence saying not (closest names; messages that have it)."""
     if not isinstance(name, str):
-        return f"must be a signal name, got {name!r}"
+        return f"must be a signal name, got {excerpt(name)}"
     for s in msg.signals:
         if s.name == name:
             return s
     elsewhere = [m.name for m in db.messages if any(s.name == name for s in m.signals)]
     hint = f"; it is in {', '.join(elsewhere)}" if elsewhere else ""
-    return f"signal {name!r} not in message {msg.name}{suggest(name, [s.name for s in msg.signals])}{hint}"
+    close = suggest(name, [s.name for s in msg.signals])
+    return f"signal {excerpt(name)} not in message {msg.name}{close}{hint}"

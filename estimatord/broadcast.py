@@ -29,6 +29,7 @@ class StatusHealth:
     frame_faults_total: int  # input frames dropped so far (HealthFrameErrors: grew since the last frame)
     overruns_total: int  # loop overruns so far (HealthOverrun; OverrunCount saturates)
     state_restore_failed: bool
+    tick_failures_total: int = 0  # estimator ticks that raised so far (HealthTickFault: grew since the last)
 
 
 class Broadcaster:
@@ -53,6 +54,7 @@ class Broadcaster:
         ]
         self._faults_at_status = 0
         self._overruns_at_status = 0
+        self._tick_failures_at_status = 0
 
     def send_due(
         self, now: float, est: Estimate, health: StatusHealth, force_roles: tuple[str, ...] = ()
@@ -124,10 +126,12 @@ class Broadcaster:
                 "overrun": int(health.overruns_total > self._overruns_at_status),
                 "state_restore_failed": int(health.state_restore_failed),
                 "overrun_count": min(health.overruns_total, 254),
+                "tick_fault": int(health.tick_failures_total > self._tick_failures_at_status),
             },
             now,
         )
         if not probe:
             self._faults_at_status = health.frame_faults_total
             self._overruns_at_status = health.overruns_total
+            self._tick_failures_at_status = health.tick_failures_total
         return msg

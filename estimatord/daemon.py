@@ -23,7 +23,6 @@ import contextlib
 import math
 import os
 import signal
-import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -43,6 +42,7 @@ from estimatord.daemon_options import (
     Health,
 )
 from estimatord.input_faults import FRAME_FAULT_KINDS, SIGNAL_FAULT_KINDS, InputFaultLog  # noqa: F401
+from estimatord.interruptible import run_unless_stopped
 from estimatord.io.bus import open_bus
 from estimatord.io.notify import SystemdNotifier
 from estimatord.io.reconnect import LinkState, ManagedBus
@@ -50,6 +50,7 @@ from estimatord.io.state import AlreadyRunning, InstanceLock
 from estimatord.logging_setup import LogOnce, get_logger
 from estimatord.persistence import StateKeeper
 from estimatord.pipeline import RESTORE_CONFIRM_S, STANDSTILL_MPS, TickEvent, TickPipeline  # noqa: F401
+from estimatord.tick_guard import TickGuard
 from estimatord.ticker import RingStats, Ticker
 from estimatord.vocab.estimate import NO_ESTIMATE, Estimate
 from estimatord.vocab.types import IN_V, INPUT_NAMES, N_INPUTS, DaemonState, EstimateStatus
@@ -109,9 +110,18 @@ class Daemon:
             poll_s=self.options.link_poll_s,
             backoff_max_s=self.options.backoff_max_s,
         )
-        self.broadcaster = Broadcaster(config, OutputPacker(config), self.bus.send, self.frame_faults, scale)
+        packer = OutputPacker(config, on_mark=self._output_marked)
+        self.broadcaster = Broadcaster(config, packer, self.bus.send, self.frame_faults, scale)
+        hold = config.estimator.fault_hold_s / scale
+        self.tick_guard = TickGuard(self.estimator, hold, self.frame_faults, self.log)
         self.state = StateKeeper(
-            config, self.state_path, self.pipeline, self.log, self.frame_faults, self.options.wall_clock
+            config,
+            self.state_path,
+            self.pipeline,
+            self.log,
+            self.frame_faults,
+            self.options.wall_clock,
+            key=self.options.state_key,
         )
         self.monitor = DaemonMonitor(self)
 
@@ -134,6 +144,7 @@ class Daemon:
         self.state.remove_stale_temps()
         self.health.restored = self.state.restore()
         self.health.state_restore_failed = self.state.restore_failed
+        self.tick_guard.rebase()  # a failed first tick goes back to the restored mass, not the nominal one
 
     def warm_up(self) -> float:
         """Compile (or load from numba's cache) the jitted step on a throw-away estimator. Returns seconds."""
@@ -168,7 +179,7 @@ class Daemon:
             )
             self.notifier.status("starting: restoring state, warming up")
             self.restore_state()
-            warm = await self._warm_up_interruptible()
+            warm = await run_unless_stopped(self.warm_up, self._stop, "estimatord-warmup")
             if warm is None:
                 self.log.info("stopped_during_warmup", reason=self.stop_reason)
                 self.notifier.stopping()
@@ -203,36 +214,6 @@ class Daemon:
             self.log.warning("lock_unavailable", path=str(self._lock.path), error=str(exc))
             self._lock = None
         return True
-
-    async def _warm_up_interruptible(self) -> float | None:
-        """Warm up in a daemon thread so that a signal during a long cold compile is honoured at once."""
-        loop = asyncio.get_running_loop()
-        fut: asyncio.Future[float] = loop.create_future()
-
-        def settle(result: float | None, error: BaseException | None) -> None:
-            if fut.done():
-                return
-            if error is not None:
-                fut.set_exception(error)
-            else:
-                fut.set_result(result if result is not None else math.nan)
-
-        def work() -> None:
-            try:
-                secs = self.warm_up()
-            except BaseException as exc:  # handed to the loop, re-raised there
-                loop.call_soon_threadsafe(settle, None, exc)
-            else:
-                loop.call_soon_threadsafe(settle, secs, None)
-
-        threading.Thread(target=work, name="estimatord-warmup", daemon=True).start()
-        stop: asyncio.Future[Any] = asyncio.ensure_future(self._stop.wait())
-        waiting: set[asyncio.Future[Any]] = {fut, stop}
-        done, _ = await asyncio.wait(waiting, return_when=asyncio.FIRST_COMPLETED)
-        stop.cancel()
-        if fut in done:
-            return fut.result()
-        return None
 
     def request_stop(self, reason: str = "request") -> None:
         if self.stop_reason is None:
@@ -307,8 +288,10 @@ class Daemon:
             c0 = time.thread_time()
             try:
                 self._step(tick.woke)
-            except Exception as exc:  # nothing but a signal stops the loop: count, log once, tick on
-                self.frame_faults("tick_exception", error=repr(exc))
+            except Exception as exc:  # nothing but a signal stops the loop: roll back, FAULT on the bus
+                self._tick_failed(exc, tick.woke)
+            else:
+                self.tick_guard.succeeded()
             self.cpu.add(time.thread_time() - c0)
             self.monitor.last_tick_at = tick.woke
             if self.options.on_tick is not None:
@@ -320,9 +303,15 @@ class Daemon:
     def _step(self, now: float) -> None:
         self.bus.poll()  # the frames queued since the last tick, stamped with this tick's time
         result = self.pipeline.tick(now)
-        self.estimate = result.estimate
-        self._track(result.inputs, result.estimate, result.events)
-        self.broadcaster.send_due(now, result.estimate, self._status_health())
+        self.estimate = self.tick_guard.published(result.estimate, now)
+        self._track(result.inputs, self.estimate, result.events)
+        self.broadcaster.send_due(now, self.estimate, self._status_health())
+
+    def _tick_failed(self, exc: Exception, now: float) -> None:
+        """Estimator back to its last good state; FAULT (no value) on the bus in this tick's due frames."""
+        self.tick_guard.failed(exc, now)
+        self.estimate = self.tick_guard.published(self.estimate, now)
+        self.broadcaster.send_due(now, self.estimate, self._status_health())
 
     def _status_health(self) -> StatusHealth:
         return StatusHealth(
@@ -330,6 +319,7 @@ class Daemon:
             frame_faults_total=self.input_faults.frame_fault_total(),
             overruns_total=self.ticker.overruns,
             state_restore_failed=self.health.state_restore_failed,
+            tick_failures_total=self.tick_guard.total,
         )
 
     def _track(self, inputs: np.ndarray, est: Estimate, events: list[TickEvent]) -> None:
@@ -390,6 +380,9 @@ class Daemon:
             reconnects=self.bus.counters.reconnects,
         )
         self.notifier.status(self.monitor.status_text())
+
+    def _output_marked(self, kind: str, **fields: Any) -> None:
+        self.log.warning("output_marked", kind=kind, note="logged once per kind", **fields)
 
     def _on_link_up(self) -> None:
         self.frame_faults.rearm()

@@ -1,5 +1,6 @@
-"""What the daemon tells about itself: systemd watchdog pings (only while ticks progress), the periodic
-summary log line and notify status, and the summary fields of the final "stopped" line."""
+"""What the daemon tells about itself: systemd watchdog pings (only while ticks progress and do not keep
+failing), the periodic summary log line and notify status, and the summary fields of the final
+"stopped" line."""
 
 from __future__ import annotations
 
@@ -39,7 +40,8 @@ class DaemonMonitor:
         while True:
             await asyncio.sleep(interval / 2.0)
             ticks = d.ticker.ticks
-            if ticks != self._ticks_at_ping and self.loop_healthy():
+            # A loop that ticks but whose every tick fails is not alive either (see tick_guard.py).
+            if ticks != self._ticks_at_ping and self.loop_healthy() and not d.tick_guard.starving_watchdog:
                 d.notifier.watchdog()
                 self.watchdog_pings += 1
                 self._ticks_at_ping = ticks
@@ -51,6 +53,7 @@ class DaemonMonitor:
                 d.log.error(
                     "loop_stalled",
                     note="withholding watchdog pings",
+                    ticks_failing=d.tick_guard.starving_watchdog,
                     ticks=ticks,
                     pings_sent=self.watchdog_pings,
                 )
@@ -92,6 +95,8 @@ class DaemonMonitor:
             "reconnects": c.reconnects,
             "frame_faults": d.input_faults.counts(),
             "daemon_faults": dict(d.frame_faults.counts),
+            "ticks_failed": d.tick_guard.total,
+            "output_marks": dict(d.broadcaster.packer.marks),
             "mass_kg": rounded(est.mass_kg, 1),
             "mass_std_kg": rounded(est.mass_std_kg, 1),
             "gradient_pct": rounded(est.gradient_pct, 2),

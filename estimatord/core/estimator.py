@@ -107,3 +107,14 @@ class Estimator:
 
     def status_names(self, row: np.ndarray) -> tuple[str, str]:
         return EstimateStatus(int(row[4])).name, EstimateStatus(int(row[5])).name
+
+    def snapshot(self, out: np.ndarray | None = None) -> np.ndarray:
+        """A copy of the whole filter state (into ``out`` when given): to go back to after a failed tick."""
+        if out is None:
+            return self._st.copy()
+        np.copyto(out, self._st)
+        return out
+
+    def load_snapshot(self, snap: np.ndarray) -> None:
+        """Go back to a state taken by :meth:`snapshot` (of this estimator)."""
+        np.copyto(self._st, snap)

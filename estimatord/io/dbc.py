@@ -33,6 +33,7 @@ OUTPUT_FRAMES: Final[dict[str, dict[str, str]]] = {
         "frame_errors": "HealthFrameErrors",
         "overrun": "HealthOverrun",
         "state_restore_failed": "HealthStateRestore",
+        "tick_fault": "HealthTickFault",
         "overrun_count": "OverrunCount",
     },
 }

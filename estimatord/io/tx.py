@@ -310,6 +310,7 @@ class OutputPacker:
         overrun: bool = False,
         state_restore_failed: bool = False,
         overrun_count: int = 0,
+        tick_fault: bool = False,
         *,
         t: float,
     ) -> can.Message | None:
@@ -333,6 +334,7 @@ class OutputPacker:
         raw[sig["frame_errors"]] = int(bool(frame_errors))
         raw[sig["overrun"]] = int(bool(overrun))
         raw[sig["state_restore_failed"]] = int(bool(state_restore_failed))
+        raw[sig["tick_fault"]] = int(bool(tick_fault))
         lo_o, hi_o = tx.raw_range[sig["overrun_count"]]
         raw[sig["overrun_count"]] = min(max(int(overrun_count), lo_o), hi_o)  # saturating
         return tx.encode(raw, t)

@@ -34,6 +34,8 @@ class DaemonOptions:
     """How to run, beyond the configuration. The defaults are the production daemon's."""
 
     state_file: Path | None = None  # overrides config.state.path
+    #: The state file's HMAC key (``run`` reads ``--state-key`` or ``state.hmac_key_file``); None: none.
+    state_key: bytes | None = None
     #: >1 runs faster than real time (demo): the tick period and the output cycles shrink by this factor;
     #: the estimator's own dt does not change (it is simulated time).
     time_scale: float = 1.0

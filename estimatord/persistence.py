@@ -26,6 +26,7 @@ class StateKeeper:
         log: Any,
         on_fault: Callable[..., object],
         wall_clock: Callable[[], float],
+        key: bytes | None = None,
     ) -> None:
         self.config = config
         self.path = path
@@ -33,6 +34,7 @@ class StateKeeper:
         self.log = log
         self._on_fault = on_fault
         self._wall_clock = wall_clock
+        self._key = key  # HMAC key: the state is signed, and a restore refuses what it did not sign
         self._last_saved: tuple[float, float] | None = None
         self.restore_failed = False
 
@@ -54,6 +56,7 @@ class StateKeeper:
             mass_min_kg=v.mass_min_kg,
             mass_max_kg=v.mass_max_kg,
             max_std_kg=self.config.output.initial_mass_std_kg,
+            key=self._key,
         )
         if res.missing:
             self.log.info("state_absent", path=str(self.path), note="starting from the nominal mass")
@@ -100,7 +103,7 @@ class StateKeeper:
         if st is None:
             return False
         try:
-            save_state(self.path, st)
+            save_state(self.path, st, key=self._key)
         except (OSError, ValueError) as exc:
             self._on_fault("state_save_failed", path=str(self.path), error=str(exc))
             return False

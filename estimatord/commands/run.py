@@ -1,7 +1,20 @@
 """``estimatord run [--config FILE]``: the daemon. Reads the bus, estimates at a fixed rate, broadcasts.
 
-Exit status: 0 stopped by SIGTERM/SIGINT (or at the end of ``--duration``), 1 internal error, 2 invalid
-configuration (the check-config messages are printed), 3 another estimatord holds the state file's lock.
+Exit status (systemd/estimatord.service maps them: ``RestartPreventExitStatus=2``, ``Restart=on-failure``
+restarts on any other failure, with ``RestartSec=`` back-off and a start limit):
+
+  0  stopped by SIGTERM/SIGINT (or at the end of ``--duration``)
+  1  start-up or internal failure (restarting may help: the bus, a file, a bug)
+  2  invalid configuration, or the state key file cannot be used (the messages are printed; a restart
+     cannot help, so the unit does not restart)
+  3  another estimatord holds the state file's lock
+
+A loop whose ticks keep failing does not exit: it stops feeding the watchdog (``WatchdogSec=``), and
+systemd kills and restarts it.
+
+The state file's HMAC key (optional): ``--state-key FILE`` or ``state.hmac_key_file``, e.g. a systemd
+credential, ``${CREDENTIALS_DIRECTORY}/estimatord-state-key`` (``LoadCredential=``); with a key, the state
+is signed and a state file without a valid signature is not restored.
 """
 
 from __future__ import annotations
@@ -27,6 +40,12 @@ def add_parser(sub: Any) -> None:
         "--config", "-c", default=None, help="configuration YAML (default: the embedded reference)"
     )
     p.add_argument("--state-file", type=Path, default=None, help="learned-state file (overrides state.path)")
+    p.add_argument(
+        "--state-key",
+        type=Path,
+        default=None,
+        help="HMAC key file for the state file (overrides state.hmac_key_file)",
+    )
     p.add_argument("--channel", default=None, help="override bus.channel (e.g. vcan0 for HIL)")
     p.add_argument("--interface", default=None, help="override bus.interface (any python-can interface)")
     p.add_argument(
@@ -52,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
     return main_run(
         args.config,
         opts,
+        state_key_file=args.state_key,
         log_format=args.log_format,
         log_level=args.log_level,
         channel=args.channel,
@@ -66,12 +86,14 @@ def main_run(
     log_level: str | None = None,
     channel: str | None = None,
     interface: str | None = None,
+    state_key_file: Path | None = None,
 ) -> int:
     """``estimatord run``: validate the configuration, then run until a signal. Returns the exit status."""
     # Late imports: the CLI imports every command's parser; only `run` needs these.
     from estimatord.config import ConfigError, load_config, report_config_error
     from estimatord.daemon import Daemon
     from estimatord.daemon_options import EXIT_CONFIG, EXIT_FATAL, DaemonOptions
+    from estimatord.io.state import read_state_key
     from estimatord.logging_setup import configure_logging, get_logger
 
     try:
@@ -86,6 +108,15 @@ def main_run(
     for w in config.warnings:
         log.warning("config_warning", warning=w)
     opts = options or DaemonOptions()
+    key_file = state_key_file or (Path(config.state.hmac_key_file) if config.state.hmac_key_file else None)
+    if key_file is not None:
+        try:
+            opts.state_key = read_state_key(key_file)
+        except ValueError as exc:
+            # Configured but unusable: like a bad configuration, a restart cannot fix it.
+            log.error("state_key_unusable", path=str(key_file), problem=str(exc))
+            return report_config_error(ConfigError([str(exc)]), "estimatord run", status=EXIT_CONFIG)
+        log.info("state_key_loaded", path=str(key_file))
     if channel is not None:
         opts.channel = channel
     if interface is not None:

@@ -104,7 +104,10 @@ def _build_settings(ctx: LoadContext, raw: Mapping[str, Any]) -> dict[str, Any]:
     state = ctx.build_dataclass(StateConfig, ctx.section(raw, "state"), "state")
     if state is not None:
         sp = ctx.expand_path(state.path, "state.path")
-        state = dataclasses.replace(state, path=str(sp)) if sp is not None else None
+        key_file = state.hmac_key_file
+        kp = ctx.expand_path(key_file, "state.hmac_key_file") if key_file else None
+        ok = sp is not None and (kp is not None or not key_file)
+        state = dataclasses.replace(state, path=str(sp), hmac_key_file=str(kp) if kp else "") if ok else None
     s["state"] = state
     logging_cfg = ctx.build_dataclass(LoggingConfig, ctx.section(raw, "logging"), "logging")
     if logging_cfg is not None:

@@ -48,6 +48,9 @@ class BusConfig:
 class StateConfig:
     path: str = "${STATE_DIRECTORY:-~/.local/state/estimatord}/state.json"
     save_interval_s: float = 60.0
+    #: HMAC-SHA256 key for the state file's authenticity ("" = none), e.g.
+    #: "${CREDENTIALS_DIRECTORY:-/etc/estimatord}/estimatord-state-key" (systemd's LoadCredential=).
+    hmac_key_file: str = ""
 
 
 @dataclass(frozen=True)

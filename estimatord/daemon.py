@@ -38,6 +38,7 @@ from estimatord.daemon_options import (
     EXIT_FATAL,
     EXIT_OK,
     STALL_ENV,
+    TICK_FAULT_ENV,
     DaemonOptions,
     Health,
 )
@@ -93,6 +94,7 @@ class Daemon:
         #: Set when READY has been sent (warm-up done, loop about to tick): the demo starts its drive then.
         self.ready_event = asyncio.Event()
         self._stall_file = Path(os.environ[STALL_ENV]) if os.environ.get(STALL_ENV) else None
+        self._tick_fault_file = Path(os.environ[TICK_FAULT_ENV]) if os.environ.get(TICK_FAULT_ENV) else None
         self._lock: InstanceLock | None = None
         self._available = np.asarray(config.available, dtype=bool)
         self._bad_inputs = np.zeros(N_INPUTS, dtype=bool)
@@ -302,6 +304,8 @@ class Daemon:
 
     def _step(self, now: float) -> None:
         self.bus.poll()  # the frames queued since the last tick, stamped with this tick's time
+        if self._tick_fault_file is not None and self._tick_fault_file.exists():
+            raise RuntimeError(f"injected tick fault ({TICK_FAULT_ENV})")
         result = self.pipeline.tick(now)
         self.estimate = self.tick_guard.published(result.estimate, now)
         self._track(result.inputs, self.estimate, result.events)

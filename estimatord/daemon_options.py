@@ -27,6 +27,10 @@ EXIT_ALREADY_RUNNING: Final = 3
 #: Environment variable naming a file whose existence stalls the control task (fault injection for the
 #: watchdog test: the event loop keeps running, ticks stop). Ignored unless set.
 STALL_ENV: Final = "ESTIMATORD_FAULT_STALL_FILE"
+#: Environment variable naming a file whose existence makes every tick raise before it steps the estimator
+#: (fault injection for the tick-failure tests on a real bus: FAULT on the bus, watchdog starved). Ignored
+#: unless set.
+TICK_FAULT_ENV: Final = "ESTIMATORD_FAULT_TICK_FILE"
 
 
 @dataclass

@@ -27,6 +27,10 @@ EXIT_ALREADY_RUNNING: Final = 3
 #: Environment variable naming a file whose existence stalls the control task (fault injection for the
 #: watchdog test: the event loop keeps running, ticks stop). Ignored unless set.
 STALL_ENV: Final = "ESTIMATORD_FAULT_STALL_FILE"
+#: Environment variable naming a file whose existence makes every tick raise before it steps the estimator
+#: (fault injection for the tick-failure tests on a real bus: FAULT on the bus, watchdog starved). Ignored
+#: unless set.
+TICK_FAULT_ENV: Final = "ESTIMATORD_FAULT_TICK_FILE"
 
 
 @dataclass
@@ -34,6 +38,8 @@ class DaemonOptions:
     """How to run, beyond the configuration. The defaults are the production daemon's."""
 
     state_file: Path | None = None  # overrides config.state.path
+    #: The state file's HMAC key (``run`` reads ``--state-key`` or ``state.hmac_key_file``); None: none.
+    state_key: bytes | None = None
     #: >1 runs faster than real time (demo): the tick period and the output cycles shrink by this factor;
     #: the estimator's own dt does not change (it is simulated time).
     time_scale: float = 1.0

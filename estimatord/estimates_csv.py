@@ -4,6 +4,7 @@ columns (:data:`~estimatord.vocab.types.OUTPUT_COLUMNS`), written atomically, Na
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 from typing import Final
 
@@ -21,12 +22,25 @@ def write_estimates_csv(path: str | Path, t_s: np.ndarray, rows: np.ndarray) -> 
     table = np.column_stack([np.asarray(t_s, dtype=float), np.asarray(rows, dtype=float)])
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + ".part")
-    with open(tmp, "w", encoding="ascii", newline="\n") as f:
-        f.write(",".join(OUTPUT_COLUMNS) + "\n")
-        if len(table):
-            np.savetxt(f, table, fmt=list(CSV_FORMATS), delimiter=",")
-    os.replace(tmp, p)
+    # A temp file of its own in the same directory, renamed over the output: a reader sees the old table or
+    # the new one, never part of one; a failed write leaves the old one and no temp file.
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="ascii", newline="\n") as f:
+            f.write(",".join(OUTPUT_COLUMNS) + "\n")
+            if len(table):
+                np.savetxt(f, table, fmt=list(CSV_FORMATS), delimiter=",")
+        os.chmod(tmp, 0o644 & ~_umask())
+        os.replace(tmp, p)
+    except BaseException:
+        os.unlink(tmp)
+        raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def read_estimates_csv(path: str | Path) -> tuple[np.ndarray, np.ndarray]:

@@ -7,30 +7,27 @@ estimator: a door opened at standstill or the ignition switched on makes the mas
 mass frame clears after :data:`RESTORE_CONFIRM_S` of unpaused adaptation.
 
 :meth:`TickPipeline.tick` is that tick, one call per tick (the daemon). :meth:`TickPipeline.replay` runs the
-same pipeline over recorded frames as fast as possible: frames are decoded in order with their recorded
-timestamps as arrival times (whole microseconds from the first frame); ticks fall on ``t0 + k·dt`` (``t0``
-the first frame's timestamp), and the frames stamped up to and including a tick's time are decoded before
-it; the snapshots are collected and the estimator's batch kernel (``Estimator.run``, the same numbers as
-repeated ``step``) runs over them in chunks, split where a door/ignition edge restores the estimator, so the
-result equals tick-by-tick stepping.
+same pipeline over recorded frames as fast as possible, in segments where the log's time jumps
+(:mod:`estimatord.replay_collector`); the result equals tick-by-tick stepping.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Final
 
 import can
 import numpy as np
 
 from estimatord.estimate_out import EstimateBuilder
-from estimatord.vocab.estimate import E_MASS, E_MASS_STATUS, E_MASS_STD, E_REASONS, N_ESTIMATE, Estimate
-from estimatord.vocab.types import IN_DOOR_OPEN, IN_IGNITION, IN_V, N_INPUTS, EstimateStatus
+from estimatord.vocab.estimate import E_MASS, E_MASS_STATUS, E_MASS_STD, E_REASONS, Estimate
+from estimatord.vocab.types import IN_DOOR_OPEN, IN_IGNITION, IN_V, EstimateStatus
 
 if TYPE_CHECKING:
     from estimatord.config import Config
+    from estimatord.replay_collector import ReplayResult
 
 #: Seconds of unpaused mass adaptation this drive after which a restored mass counts as confirmed.
 RESTORE_CONFIRM_S: Final = 20.0
@@ -65,25 +62,6 @@ class TickResult:
     row: np.ndarray  # [8] ESTIMATE_COLUMNS, statuses as published (a copy)
     estimate: Estimate
     events: list[TickEvent]
-
-
-@dataclass
-class ReplayResult:
-    """Estimates of a replay: one row per tick, statuses as the daemon publishes them."""
-
-    t_s: np.ndarray  # tick times, in the log's time base
-    rows: np.ndarray  # [T, 8] ESTIMATE_COLUMNS, published (EstimateBuilder)
-    inputs: np.ndarray  # [T, N_INPUTS] the snapshots the estimator saw (NaN: stale/invalid)
-    restored: np.ndarray  # [T] bool: the mass frame's "restored" flag
-    inputs_timed_out: np.ndarray  # [T] bool: a mapped input was stale or invalid (HealthInputTimeout)
-    frames: int = 0
-    time_backwards: int = 0  # frames whose timestamp went backwards (taken at the last time instead)
-    events: list[tuple[float, TickEvent]] = field(default_factory=list)
-    error: Exception | None = None  # what stopped the frames early (the estimates before it are kept)
-
-    def estimate(self, k: int) -> Estimate:
-        """Tick ``k`` as the typed estimate the daemon would have published."""
-        return Estimate.from_row(self.rows[k], bool(self.restored[k]), bool(self.inputs_timed_out[k]))
 
 
 class TickPipeline:
@@ -122,6 +100,23 @@ class TickPipeline:
         self.restored = True
         self.adapted_total_s = adapted_total_s
         return seeded
+
+    def start_drive(self) -> None:
+        """A new drive (a replay's next segment): nominal mass, a fresh decoder, nothing restored. The
+        decoder's counters carry on (they count the whole log)."""
+        from estimatord.io.rx import InputDecoder
+
+        counters = self.decoder.counters
+        self.decoder = InputDecoder(self.config)
+        for kind, n in counters.items():
+            self.decoder.counters[kind] += n
+        self.estimator.reset()
+        self.builder = EstimateBuilder()
+        self.restored = False
+        self.adapted_this_drive_s = 0.0
+        self.adapted_total_s = 0.0
+        self._prev_door = 0.0
+        self._prev_ign = math.nan
 
     # ------------------------------------------------------------------------------------ live, per tick --
     def tick(self, now: float) -> TickResult:
@@ -193,16 +188,24 @@ class TickPipeline:
         on_progress: Callable[[int], None] | None = None,
         t0: float | None = None,
         stamp: str = LIVE_FRAME_STAMP,
+        max_gap_s: float | None = None,
+        position: Callable[[], str] | None = None,
     ) -> ReplayResult:
-        """Run the pipeline over recorded frames (see the module docstring).
+        """Run the pipeline over recorded frames (:mod:`estimatord.replay_collector`).
 
-        If iterating ``frames`` raises (a truncated or garbled log), the estimates up to that point are kept:
+        If iterating ``frames`` raises (a truncated or garbled log), or a frame cannot be taken
+        (:class:`~estimatord.replay_collector.ReplayInputError`), the estimates up to that point are kept:
         the result holds them and the exception in ``error``; nothing is raised.
 
         ``stamp``: the arrival time the decoder sees for a frame: ``"tick"`` (the default, the daemon's
         :data:`LIVE_FRAME_STAMP`) the time of the tick that first follows it (a receiver that drains its
-        socket once per tick and stamps the batch with that time), ``"arrival"`` its recorded time."""
-        col = ReplayCollector(self, chunk=chunk, t0=t0, stamp=stamp)
+        socket once per tick and stamps the batch with that time), ``"arrival"`` its recorded time.
+        ``max_gap_s``: a forward time jump longer than this starts a new segment (default ``MAX_GAP_S``);
+        ``position``: where the frames' reader is (named in the segments)."""
+        from estimatord.replay_collector import MAX_GAP_S, ReplayCollector
+
+        gap = MAX_GAP_S if max_gap_s is None else max_gap_s
+        col = ReplayCollector(self, chunk=chunk, t0=t0, stamp=stamp, max_gap_s=gap, position=position)
         error: Exception | None = None
         n = 0
         try:
@@ -211,126 +214,8 @@ class TickPipeline:
                 n += 1
                 if on_progress is not None and not n & 0x3FFF:
                     on_progress(n)
-        except Exception as exc:
+        except Exception as exc:  # ReplayInputError, or the reader's (LogFormatError): the caller judges it
             error = exc
         res = col.finish()
         res.error = error
         return res
-
-
-class ReplayCollector:
-    """The replay state machine: frames in, ticks out, batched through the estimator's kernel."""
-
-    def __init__(
-        self, pipe: TickPipeline, chunk: int = 1 << 15, t0: float | None = None, stamp: str = "arrival"
-    ) -> None:
-        if stamp not in ("arrival", "tick"):
-            raise ValueError(f"stamp must be 'arrival' or 'tick', not {stamp!r}")
-        self.stamp_at_tick = stamp == "tick"
-        self.pipe = pipe
-        self.dt = pipe.dt
-        self.chunk = max(int(chunk), 1)
-        self.t0 = t0
-        self.dt_us = round(self.dt * 1e6)
-        if abs(self.dt_us * 1e-6 - self.dt) > 1e-12:
-            raise ValueError(f"estimator period {self.dt} s is not a whole number of microseconds")
-        self.k = 0  # next tick index; tick k is at t0 + k·dt
-        self.next_us = 0
-        self.last_us = 0
-        self.frames = 0
-        self.time_backwards = 0
-        self._buf = np.empty((self.chunk, N_INPUTS))
-        self._nbuf = 0
-        self._pending: list[tuple[int, str]] = []  # (buffer index, trigger) within the current buffer
-        self._t: list[np.ndarray] = []
-        self._rows: list[np.ndarray] = []
-        self._inputs: list[np.ndarray] = []
-        self._restored: list[np.ndarray] = []
-        self.events: list[tuple[float, TickEvent]] = []
-        self._tick_k0 = 0  # tick index of buffer row 0
-
-    def add(self, msg: can.Message) -> None:
-        # Times are integer microseconds from the first frame: every log format of one recording then gives
-        # the same arrival times (candump, ASC, TRC store µs; BLF ns; MF4 float seconds from its start), so
-        # frames fall on the same side of every tick and timeout whatever the file's time base.
-        ts = float(msg.timestamp)
-        if self.t0 is None:
-            self.t0 = ts
-        us = round((ts - self.t0) * 1e6)
-        if us < self.last_us:
-            self.time_backwards += 1
-            us = self.last_us
-        self.last_us = us
-        # Ticks strictly before this frame's time happen before it is decoded (frames at a tick's time are
-        # decoded before that tick).
-        while self.next_us < us:
-            self._tick()
-        # Drained at the next tick: frames after tick k-1 up to and including tick k carry tick k's time.
-        self.pipe.decoder.decode(msg, now=(self.next_us if self.stamp_at_tick else us) * 1e-6)
-        self.frames += 1
-
-    def _tick(self) -> None:
-        inputs, _ = self.pipe.decoder.snapshot(self.next_us * 1e-6)
-        j = self._nbuf
-        self._buf[j] = inputs
-        self._nbuf = j + 1
-        trigger = self.pipe._door_ignition_trigger(inputs)
-        self.k += 1
-        self.next_us = self.k * self.dt_us
-        if trigger is not None:
-            # The restore needs this tick's row: run the batch up to here, then restore, then go on.
-            self._flush(trigger)
-        elif self._nbuf == self.chunk:
-            self._flush(None)
-
-    def _flush(self, trigger: str | None) -> None:
-        n = self._nbuf
-        if n == 0:
-            return
-        pipe = self.pipe
-        xs = self._buf[:n].copy()
-        rows = pipe.estimator.run(xs)
-        restored = np.empty(n, dtype=bool)
-        # The restored flag and adaptation time, exactly as tick() tracks them row by row.
-        for i in range(n):
-            if pipe._track_adaptation(rows[i]):
-                self.events.append((self._tick_time(self._tick_k0 + i), TickEvent("restored_confirmed")))
-            restored[i] = pipe.restored
-        if trigger is not None:
-            ev = pipe._mass_suspect(trigger, rows[n - 1])
-            if ev is not None:
-                self.events.append((self._tick_time(self._tick_k0 + n - 1), ev))
-                # The daemon sends the frames of this tick after the restore: the flag shows already.
-                restored[n - 1] = pipe.restored
-        self._t.append(self._tick_time(self._tick_k0 + np.arange(n)))
-        self._rows.append(rows)
-        self._inputs.append(xs)
-        self._restored.append(restored)
-        self._tick_k0 += n
-        self._nbuf = 0
-
-    def _tick_time(self, k: Any) -> Any:
-        """Time of tick ``k`` in the log's time base."""
-        return (self.t0 if self.t0 is not None else 0.0) + k * self.dt_us * 1e-6
-
-    def finish(self) -> ReplayResult:
-        """Ticks up to the last frame's time, flushed; the result so far."""
-        if self.t0 is not None:
-            while self.next_us <= self.last_us:
-                self._tick()
-        self._flush(None)
-
-        def cat(parts: list[np.ndarray], shape: tuple[int, ...], dtype: Any = float) -> np.ndarray:
-            return np.concatenate(parts) if parts else np.empty(shape, dtype=dtype)
-
-        inputs = cat(self._inputs, (0, N_INPUTS))
-        return ReplayResult(
-            t_s=cat(self._t, (0,)),
-            rows=self.pipe.builder.decide(cat(self._rows, (0, N_ESTIMATE))),
-            inputs=inputs,
-            restored=cat(self._restored, (0,), bool),
-            inputs_timed_out=self.pipe.inputs_timed_out(inputs),
-            frames=self.frames,
-            time_backwards=self.time_backwards,
-            events=self.events,
-        )

@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import math
 import multiprocessing as mp
 import os
@@ -32,29 +31,23 @@ import sys
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Final, TextIO
+from typing import TYPE_CHECKING, Any, Final, TextIO
 
 import numpy as np
 
 from estimatord.estimates_csv import write_estimates_csv
 from estimatord.progress import ProgressBar
-from estimatord.vocab.estimate import (
-    E_COND,
-    E_GRAD,
-    E_GRAD_STATUS,
-    E_MASS,
-    E_MASS_STATUS,
-    E_MASS_STD,
-    E_REASONS,
-)
-from estimatord.vocab.types import EstimateStatus, Reason
+from estimatord.replay_collector import MAX_GAP_S
+from estimatord.replay_summary import FileResult, report_and_summary, segment_summary, summarise
+
+if TYPE_CHECKING:
+    from estimatord.io.logs import LogReader
+    from estimatord.replay_collector import ReplayResult
 
 EXIT_OK: Final = 0
 EXIT_LOG_ERROR: Final = 1
 EXIT_USAGE: Final = 2
-
 
 
 def add_log_arguments(p: argparse.ArgumentParser) -> None:
@@ -76,6 +69,13 @@ def add_log_arguments(p: argparse.ArgumentParser) -> None:
         help="parallel worker processes for several LOGs (default: the number of cores)",
     )
     p.add_argument(
+        "--max-gap-s",
+        type=float,
+        default=None,
+        metavar="S",
+        help=f"a forward time jump longer than S seconds ends a segment (default {MAX_GAP_S:g})",
+    )
+    p.add_argument(
         "--progress",
         choices=("auto", "always", "never"),
         default="auto",
@@ -86,65 +86,6 @@ def add_log_arguments(p: argparse.ArgumentParser) -> None:
 # ---------------------------------------------------------------------------------------------------------
 # One file
 # ---------------------------------------------------------------------------------------------------------
-
-
-@dataclass
-class FileResult:
-    """What one worker hands back: the summary of a replay and where its outputs went."""
-
-    path: str
-    csv: str | None
-    summary: dict[str, Any]
-    error: str | None = None
-    plots: dict[str, str] = field(default_factory=dict)
-
-
-def summarise(
-    t_s: np.ndarray, rows: np.ndarray, distance_m: np.ndarray, dt: float, counters: dict[str, int]
-) -> dict[str, Any]:
-    """Figures of one replayed drive (all JSON-serialisable)."""
-    n = len(t_s)
-    out: dict[str, Any] = {"ticks": n, "duration_s": round(n * dt, 3)}
-    out["distance_km"] = round(float(distance_m[-1]) / 1000.0, 3) if n else 0.0
-    if n == 0:
-        return out
-    reasons = rows[:, E_REASONS].astype(np.int64)
-    ms = rows[:, E_MASS_STATUS].astype(np.int64)
-    out["mass_paused_share"] = round(float(np.mean(reasons != 0)), 4)
-    out["reason_share"] = {
-        r.name.lower(): round(float(np.mean((reasons & int(r)) != 0)), 4)
-        for r in Reason
-        if r is not Reason.NONE and r.name and np.any((reasons & int(r)) != 0)
-    }
-    out["mass_status_share"] = {
-        s.name.lower(): round(float(np.mean(ms == int(s))), 4) for s in EstimateStatus if np.any(ms == int(s))
-    }
-    valid = np.flatnonzero(ms == int(EstimateStatus.VALID))
-    out["first_valid_mass_s"] = round(float(valid[0] * dt), 2) if len(valid) else None
-    last = rows[-1]
-
-    def fin(x: float, nd: int) -> float | None:
-        return round(float(x), nd) if math.isfinite(x) else None
-
-    out["final"] = {
-        "mass_kg": fin(last[E_MASS], 1),
-        "mass_std_kg": fin(last[E_MASS_STD], 1),
-        "mass_status": _status_name(last[E_MASS_STATUS]),
-        "gradient_pct": fin(last[E_GRAD], 2),
-        "gradient_status": _status_name(last[E_GRAD_STATUS]),
-    }
-    cond = rows[:, E_COND]
-    fc = cond[np.isfinite(cond)]
-    out["cond_m_median"] = fin(float(np.median(fc)), 3) if len(fc) else None
-    out["decoder"] = {k: v for k, v in counters.items() if v}
-    return out
-
-
-def _status_name(x: float) -> str:
-    try:
-        return EstimateStatus(int(x)).name
-    except (ValueError, OverflowError):
-        return str(x)
 
 
 def _csv_path(out: str, log: Path, many: bool) -> Path:
@@ -178,11 +119,12 @@ def replay_file(
     report_dir: str | None,
     on_progress: Callable[[int, float, float], None] | None = None,
     method: str | None = None,
+    max_gap_s: float | None = None,
 ) -> FileResult:
     """Replay one log (in a worker process, or in-process for a single file). ``method`` overrides
-    ``estimator.method`` (``--estimator``)."""
+    ``estimator.method`` (``--estimator``), ``max_gap_s`` the time jump that starts a segment."""
     from estimatord.config import load_config
-    from estimatord.io.logs import LogFormatError, LogReader
+    from estimatord.io.logs import LogReader
     from estimatord.pipeline import LIVE_FRAME_STAMP, TickPipeline
 
     wall0 = time.perf_counter()
@@ -196,6 +138,7 @@ def replay_file(
         return FileResult(log, None, {"file": log}, error=str(exc))
 
     prog = reader.progress
+    pipe_t = [0.0]
     if on_progress is None and _progress_queue is not None:
         queue = _progress_queue
 
@@ -207,26 +150,40 @@ def replay_file(
             col_t = pipe_t[0]
             on_progress(index, prog.fraction, col_t)
 
-    pipe_t = [0.0]
-    res = pipe.replay(_timed(reader, pipe_t), on_progress=tick_progress, stamp=LIVE_FRAME_STAMP)
-    error = None
-    if res.error is not None:
-        if not isinstance(res.error, LogFormatError):
-            raise res.error
-        error = str(res.error)
+    res = pipe.replay(
+        _timed(reader, pipe_t),
+        on_progress=tick_progress,
+        stamp=LIVE_FRAME_STAMP,
+        max_gap_s=max_gap_s,
+        position=lambda: reader.position,
+    )
+    error = _replay_error(log, res, reader)
     t_rel = res.t_s - res.t_s[0] if len(res.t_s) else res.t_s
     v = np.nan_to_num(res.inputs[:, 0], nan=0.0) if len(res.t_s) else np.empty(0)
     distance = np.cumsum(np.abs(v)) * pipe.dt
     summary: dict[str, Any] = {"file": log, "format": reader.format, "frames": res.frames}
     summary.update(summarise(t_rel, res.rows, distance, pipe.dt, dict(pipe.decoder.counters)))
+    summary["t0_log_s"] = float(res.t_s[0]) if len(res.t_s) else None
+    summary["segments"] = len(res.segments)
+    summary["segment_list"] = segment_summary(res.segments, summary["t0_log_s"] or 0.0)
+    warnings = _time_warnings(log, res)
     if res.time_backwards:
         summary["time_backwards_frames"] = res.time_backwards
-    summary["t0_log_s"] = float(res.t_s[0]) if len(res.t_s) else None
+    if reader.skipped_count:
+        summary["skipped_lines"] = reader.skipped_count
     summary["mass_suspect_events"] = sum(1 for _, e in res.events if e.kind == "mass_suspect")
+    if csv_path is not None and res.frames == 0:
+        # Nothing read: an earlier run's output is worth more than a header-only table.
+        error = f"{error}; no frames read: {csv_path} left as it was"
+        csv_path = None
+    elif csv_path is not None:
+        try:
+            write_estimates_csv(csv_path, t_rel, res.rows)
+        except OSError as exc:
+            error = (error + "; " if error else "") + f"{csv_path}: cannot write the estimates: {exc}"
+            csv_path = None
     if error is not None:
         summary["error"] = error
-    if csv_path is not None:
-        write_estimates_csv(csv_path, t_rel, res.rows)
     summary["replay_wall_s"] = round(time.perf_counter() - wall0, 3)
     plots: dict[str, str] = {}
     if report_dir is not None and len(t_rel):
@@ -237,7 +194,45 @@ def replay_file(
     summary["wall_s"] = round(time.perf_counter() - wall0, 3)
     if on_progress is not None:
         on_progress(index, 1.0, summary["duration_s"])
-    return FileResult(log, csv_path, summary, error, plots)
+    return FileResult(log, csv_path, summary, error, plots, warnings)
+
+
+def _replay_error(log: str, res: ReplayResult, reader: LogReader) -> str | None:
+    """What made the replay incomplete, naming the file and position; None when it read everything."""
+    from estimatord.io.logs import LogFormatError
+    from estimatord.replay_collector import ReplayInputError
+
+    problems = []
+    if isinstance(res.error, LogFormatError):
+        problems.append(str(res.error))
+    elif isinstance(res.error, ReplayInputError):
+        problems.append(f"{log}: {res.error}")
+    elif res.error is not None:
+        raise res.error  # not the log's fault: a bug must show as one
+    if reader.skipped_count:
+        lines = ", ".join(str(n) for n in reader.skipped_lines[:5])
+        more = ", ..." if reader.skipped_count > 5 else ""
+        problems.append(
+            f"{log}: {reader.skipped_count} lines skipped (not lines of the ASC format), lines {lines}{more}"
+        )
+    return "; ".join(problems) if problems else None
+
+
+def _time_warnings(log: str, res: ReplayResult) -> list[str]:
+    """The log's time going backwards, said on stderr (the segments are listed on stdout)."""
+    back = [s for s in res.segments if s.reason == "backwards"]
+    out = []
+    if back:
+        first = back[0]
+        out.append(
+            f"{log}: time went backwards {len(back)} times, each starting a new segment (first by "
+            f"{-first.jump_s:g} s at {first.position})"
+        )
+    if res.time_backwards:
+        out.append(
+            f"{log}: {res.time_backwards} frames up to one tick behind the latest, taken at the latest time"
+        )
+    return out
 
 
 def _timed(frames: Any, last_t: list[float]) -> Any:
@@ -259,7 +254,10 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     """The LOG mode of ``estimatord replay``. Returns the exit status."""
     out = sys.stdout if out is None else out
     err = sys.stderr if err is None else err
-    logs = [Path(p) for p in args.logs]
+    max_gap_s = getattr(args, "max_gap_s", None)
+    if max_gap_s is not None and not (math.isfinite(max_gap_s) and max_gap_s > 0):
+        print(f"estimatord replay: --max-gap-s must be a positive number, not {max_gap_s}", file=err)
+        return EXIT_USAGE
     if not args.out:
         print("estimatord replay: --out is required (the estimates CSV; a folder for several logs)", file=err)
         return EXIT_USAGE
@@ -269,19 +267,12 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
         load_config(args.config)  # validate once here, so a bad configuration is one message, not N
     except ConfigError as exc:
         return report_config_error(exc, "estimatord replay", status=EXIT_USAGE, stream=err)
-    from estimatord.io.logs import LogOpenError, check_log_file
-
-    unusable = []
-    for p in logs:
-        try:
-            check_log_file(p)
-        except LogOpenError as exc:
-            unusable.append(str(exc))  # names the file: "no such file", "is a directory", "cannot read"
+    logs, unusable = _expand_logs(args.logs)
     if unusable:
         for problem in unusable:
             print(f"estimatord replay: {problem}", file=err)
         return EXIT_USAGE
-    many = len(logs) > 1
+    many = len(logs) > 1 or any(Path(p).is_dir() for p in args.logs)
     out_s = str(args.out)
     csvs = [str(_csv_path(out_s, p, many)) for p in logs]
     if len(set(csvs)) != len(csvs) and "{stem}" not in out_s:
@@ -305,7 +296,14 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     if jobs == 1:
         for i, p in enumerate(logs):
             results[i] = replay_file(
-                i, str(p), config_path, csvs[i], report_dir, on_progress=bar.update, method=method
+                i,
+                str(p),
+                config_path,
+                csvs[i],
+                report_dir,
+                on_progress=bar.update,
+                method=method,
+                max_gap_s=max_gap_s,
             )
             bar.done += 1
     else:
@@ -313,7 +311,9 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
         queue = ctx.Queue()
         with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker, initargs=(queue,)) as pool:
             futs: dict[Future[FileResult], int] = {
-                pool.submit(replay_file, i, str(p), config_path, csvs[i], report_dir, None, method): i
+                pool.submit(
+                    replay_file, i, str(p), config_path, csvs[i], report_dir, None, method, max_gap_s
+                ): i
                 for i, p in enumerate(logs)
             }
             pending = set(futs)
@@ -328,47 +328,38 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     bar.finish()
     wall = time.perf_counter() - wall0
     final = [r for r in results if r is not None]
-    return _report_and_summary(final, report_dir, wall, jobs, out, err)
+    errors = report_and_summary(final, report_dir, wall, jobs, out, err)
+    return EXIT_LOG_ERROR if errors else EXIT_OK
 
 
-def _report_and_summary(
-    results: list[FileResult], report_dir: str | None, wall: float, jobs: int, out: TextIO, err: TextIO
-) -> int:
-    driven_s = sum(float(r.summary.get("duration_s", 0.0)) for r in results)
-    overall = {
-        "files": len(results),
-        "jobs": jobs,
-        "driven_h": round(driven_s / 3600.0, 4),
-        "distance_km": round(sum(float(r.summary.get("distance_km", 0.0)) for r in results), 3),
-        "wall_s": round(wall, 3),
-        "driven_h_per_wall_s": round(driven_s / 3600.0 / wall, 4) if wall > 0 else None,
-        "errors": sum(1 for r in results if r.error),
-    }
-    for r in results:
-        s = r.summary
-        fin = s.get("final", {})
-        line = (
-            f"{r.path}: {s.get('duration_s', 0):.0f} s, {s.get('distance_km', 0):.2f} km, "
-            f"{s.get('frames', 0)} frames; mass {fin.get('mass_kg')} ± {fin.get('mass_std_kg')} kg "
-            f"({fin.get('mass_status')}), gradient {fin.get('gradient_pct')} % "
-            f"({fin.get('gradient_status')}); "
-            f"paused {100 * s.get('mass_paused_share', 0):.0f} %"
-        )
-        if r.csv:
-            line += f" -> {r.csv}"
-        print(line, file=out)
-        if r.error:
-            print(f"error: {r.error}; the estimates up to there were kept", file=err)
-    print(
-        f"replayed {overall['driven_h']:.3f} h of driving ({overall['distance_km']:.1f} km) in "
-        f"{overall['wall_s']:.2f} s with {jobs} worker(s): {overall['driven_h_per_wall_s']} h per second",
-        file=out,
-    )
-    if report_dir is not None:
-        from estimatord.report import write_report
+def _expand_logs(args: list[str]) -> tuple[list[Path], list[str]]:
+    """The LOG arguments as files: a directory stands for the logs in it (known suffixes, sorted by name, not
+    its subfolders). Returns (logs, problems), each problem naming its path."""
+    from estimatord.io.logs import FORMATS, LogOpenError, check_log_file, log_format
 
-        doc = {"overall": overall, "files": [r.summary for r in results]}
-        Path(report_dir, "summary.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
-        path = write_report(Path(report_dir), overall, [(r.summary, r.plots) for r in results])
-        print(f"report: {path}", file=out)
-    return EXIT_LOG_ERROR if overall["errors"] else EXIT_OK
+    logs: list[Path] = []
+    problems = []
+    for arg in args:
+        p = Path(arg)
+        if p.is_dir():
+            inside = sorted(q for q in p.iterdir() if q.is_file() and _is_log_name(q, log_format))
+            if not inside:
+                known = ", ".join(sorted(FORMATS))
+                problems.append(f"{p}: is a directory with no log files ({known}, .gz for text)")
+            logs.extend(inside)
+            continue
+        try:
+            check_log_file(p)
+        except LogOpenError as exc:
+            problems.append(str(exc))  # names the file: "no such file", "cannot read"
+            continue
+        logs.append(p)
+    return logs, problems
+
+
+def _is_log_name(p: Path, log_format: Callable[[Path], Any]) -> bool:
+    try:
+        log_format(p)
+    except ValueError:
+        return False
+    return True

@@ -17,7 +17,8 @@ from estimatord.cli import main as cli_main
 from estimatord.config import Config, load_config
 from estimatord.estimates_csv import read_estimates_csv
 from estimatord.io.logs import LogFormatError, LogReader, log_format, mf4_available, read_log, write_log
-from estimatord.pipeline import ReplayResult, TickPipeline
+from estimatord.pipeline import TickPipeline
+from estimatord.replay_collector import ReplayResult
 
 FORMATS = ["log", "asc", "blf", "trc", "csv", "mf4"]
 
@@ -186,14 +187,15 @@ def test_gzip_text_log_and_unknown_suffix(
         log_format(tmp_path / "drive.xyz")
 
 
-def test_time_going_backwards_is_counted_not_fatal(config: Config, frames: list[can.Message]) -> None:
+def test_time_going_backwards_starts_a_segment_not_fatal(config: Config, frames: list[can.Message]) -> None:
     fr = [
         can.Message(timestamp=m.timestamp, arbitration_id=m.arbitration_id, data=m.data)
         for m in frames[:3000]
     ]
     fr[1000].timestamp -= 0.5
     res = TickPipeline(config).replay(fr)
-    assert res.error is None and res.time_backwards == 1
+    # Half a second back is more than a tick: a new segment (tests/test_replay_keeps.py), not an error.
+    assert res.error is None and [s.reason for s in res.segments] == ["start", "backwards"]
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -7,6 +7,7 @@ without a line end; :class:`LastLine` judges whether the frame of such a line is
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from typing import IO, Any, Final
 
@@ -21,8 +22,9 @@ from can.util import dlc2len
 class LineCounter:
     """A text file for python-can's text readers that counts lines and notes an unterminated last line."""
 
-    def __init__(self, f: IO[str]) -> None:
+    def __init__(self, f: IO[str], watch: Callable[[int, str], None] | None = None) -> None:
         self._f = f
+        self._watch = watch  # sees every line with its number (AscLineCheck)
         self.line = 0
         #: The number and text of a last line without line end, once it has been read.
         self.unterminated_line: int | None = None
@@ -42,6 +44,8 @@ class LineCounter:
             self.unterminated_line = self.line
             self.unterminated_text = line
             line += "\n"
+        if self._watch is not None:
+            self._watch(self.line, line)
         return line
 
     def readline(self) -> str:
@@ -109,6 +113,34 @@ class LastLine:
         if self.format == "asc":
             return text.startswith("//") or text == "end triggerblock"
         return self.format == "trc" and text.startswith(";")
+
+
+#: Lines of an ASC file that are not frames but that the format defines: the header, the trigger block,
+#: comments; and any line that begins with a timestamp (a frame, or an event python-can ignores: chip
+#: status, statistics, J1939 transport, start of measurement).
+_ASC_HEADER: Final = re.compile(
+    r"(date\s|base\s|(no\s+)?internal\s+events\s+logged|begin\s+triggerblock|end\s+triggerblock)", re.I
+)
+_ASC_TIMESTAMPED: Final = re.compile(r"\d+\.\d+\s")
+#: How many skipped line numbers are kept (the count goes on).
+NOTED_LINES: Final = 20
+
+
+class AscLineCheck:
+    """python-can's ASC reader passes over any line it does not recognise; this counts the ones that are
+    neither a defined non-frame line nor timestamped (garbage: a frame line whose stamp was hit, noise)."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.lines: list[int] = []  # the first NOTED_LINES of them
+
+    def __call__(self, number: int, line: str) -> None:
+        text = line.strip()
+        if not text or text.startswith("//") or _ASC_HEADER.match(text) or _ASC_TIMESTAMPED.match(text):
+            return
+        self.count += 1
+        if len(self.lines) < NOTED_LINES:
+            self.lines.append(number)
 
 
 TEXT_READERS: Final[dict[str, Callable[[Any], Any]]] = {

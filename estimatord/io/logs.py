@@ -26,10 +26,11 @@ from __future__ import annotations
 
 import gzip
 import io
+import math
 import os
 import stat
 import zlib
-from collections.abc import Iterable, Iterator
+from collections.abc import Generator, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, Final
@@ -37,7 +38,7 @@ from typing import IO, Any, Final
 import can
 from can.io.blf import BLFParseError, BLFReader
 
-from estimatord.io.log_lines import TEXT_READERS, LastLine, LineCounter
+from estimatord.io.log_lines import TEXT_READERS, AscLineCheck, LastLine, LineCounter
 
 #: Formats by suffix: (name, kind). "text" readers get a line-counting file, "binary" a byte-counting one.
 FORMATS: Final[dict[str, tuple[str, str]]] = {
@@ -186,14 +187,38 @@ class LogReader:
         self.path = Path(path)
         self.format, self.kind, self.gzip = log_format(self.path)
         self.progress = LogProgress(bytes_total=check_log_file(self.path))
+        self._where: Any = lambda: f"frame {self.progress.frames}"
+        self._asc_check = AscLineCheck()
+
+    @property
+    def position(self) -> str:
+        """Where reading is: "line N" (text), "byte N" (BLF), "frame N" (MF4)."""
+        return str(self._where())
+
+    @property
+    def skipped_lines(self) -> list[int]:
+        """ASC lines python-can's reader passed over that are not lines the format defines (garbage): the
+        first few numbers; :attr:`skipped_count` counts them all."""
+        return self._asc_check.lines
+
+    @property
+    def skipped_count(self) -> int:
+        return self._asc_check.count
 
     def __iter__(self) -> Iterator[can.Message]:
+        frames: Generator[can.Message, None, None]
         if self.kind == "text":
-            yield from self._read_text()
+            frames = self._read_text()
         elif self.kind == "binary":
-            yield from self._read_blf()
+            frames = self._read_blf()
         else:
-            yield from self._read_mf4()
+            frames = self._read_mf4()
+        for msg in frames:
+            if not math.isfinite(msg.timestamp):
+                where = self.position
+                frames.close()
+                raise self._error(where, f"timestamp {msg.timestamp} is not a finite number")
+            yield msg
         if self.progress.frames == 0:
             # An empty recording is a mistake to report (logger not started, wrong file), not a quiet drive.
             raise self._error("end of file", "no CAN frames in the file")
@@ -201,11 +226,12 @@ class LogReader:
     def _error(self, position: str, problem: str) -> LogFormatError:
         return LogFormatError(self.path, position, problem, self.progress.frames)
 
-    def _read_text(self) -> Iterator[can.Message]:
+    def _read_text(self) -> Generator[can.Message, None, None]:
         raw = _CountingBinary(open(self.path, "rb"))  # noqa: SIM115 (closed by the reader below)
         stream: IO[bytes] = gzip.GzipFile(fileobj=raw, mode="rb") if self.gzip else raw  # type: ignore[assignment]
         text = io.TextIOWrapper(stream, encoding="utf-8", errors="strict", newline=None)
-        counter = LineCounter(text)
+        counter = LineCounter(text, self._asc_check if self.format == "asc" else None)
+        self._where = lambda: f"line {counter.line}"
         prog = self.progress
         last = LastLine(self.format)
         try:
@@ -228,6 +254,8 @@ class LogReader:
             ) as exc:
                 # python-can's parsers raise bare ValueErrors etc.; say where. EOFError/OSError: a cut .gz.
                 where = f"line {counter.line}" if counter.line else "header"
+                if type(exc) is OSError:
+                    raise self._error(f"after {where}", f"unreadable: {_describe(exc)}") from None
                 if counter.unterminated_line is not None:
                     problem = (
                         f"truncated: the last line has no line end and does not parse ({_describe(exc)})"
@@ -255,8 +283,9 @@ class LogReader:
                 f"line {counter.unterminated_line}", f"truncated: the last line has no line end and {why}"
             )
 
-    def _read_blf(self) -> Iterator[can.Message]:
+    def _read_blf(self) -> Generator[can.Message, None, None]:
         raw = _CountingBinary(open(self.path, "rb"))  # noqa: SIM115
+        self._where = lambda: f"byte {raw.pos}"
         prog = self.progress
         size = prog.bytes_total
         reader: BLFReader | None = None
@@ -270,6 +299,10 @@ class LogReader:
                     prog.frames += 1
                     prog.bytes_read = raw.pos
                     yield msg
+            except OSError as exc:
+                raise self._error(
+                    f"byte {raw.pos}, frame {prog.frames}", f"unreadable: {_describe(exc)}"
+                ) from None
             except (zlib.error, ValueError, BLFParseError) as exc:
                 raise self._error(
                     f"container ending at byte {raw.pos}, frame {prog.frames}",
@@ -291,7 +324,7 @@ class LogReader:
         finally:
             raw.close()
 
-    def _read_mf4(self) -> Iterator[can.Message]:
+    def _read_mf4(self) -> Generator[can.Message, None, None]:
         if not mf4_available():
             raise ImportError(f"{self.path}: reading .mf4 needs asammdf (pip install 'estimatord[mf4]')")
         from can.io.mf4 import MF4Reader

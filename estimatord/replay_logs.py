@@ -15,9 +15,17 @@ the file ``--out`` names, for several one CSV per LOG named ``<stem>.csv`` in th
 template); with ``--report DIR`` plots and a Markdown report
 (:mod:`estimatord.report`); always a summary (stdout, and ``summary.json`` in the report folder).
 
-A truncated or garbled log is reported with its file and position (line, or byte offset and frame); the
-estimates up to that point are written, and the exit status is 1. Exit status 2: bad arguments or
-configuration.
+A LOG that is a directory stands for the log files in it (known suffixes, sorted by name; not its
+subfolders); one without any is refused (exit 2). Where the log's time jumps (forwards by more than
+``--max-gap-s``, default 10 s, or backwards by more than one tick) a new segment starts from the nominal
+mass (:mod:`estimatord.replay_collector` says why); segments are listed on stdout and in the summary.
+
+Exit status: 0 when every file was read completely (segments included); 1 when a file was not: truncated or
+garbled, a timestamp that is not a finite number, an unreadable region, ASC lines python-can passed over
+that are not ASC lines, or no frames at all. The error names the file and position (line, or byte offset
+and frame); the estimates before it are written (atomically), except that a replay that read no frames
+leaves an existing output file as it was. Exit status 2: bad arguments or configuration, or a LOG that is
+not a readable file.
 """
 
 from __future__ import annotations

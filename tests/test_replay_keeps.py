@@ -93,7 +93,8 @@ def test_backwards_jump_is_a_segment_and_small_reorder_is_counted(
     assert [s.reason for s in res.segments] == ["start", "backwards"]
     assert res.segments[1].jump_s == pytest.approx(-0.5, abs=0.01)
     fr = _shifted(frames, 0, 0.0)
-    fr[1000].timestamp = fr[999].timestamp - 0.004  # within one tick: a recorder's merge of channels, counted not segmented
+    # Within one tick: a recorder's merge of channels, counted, not a segment.
+    fr[1000].timestamp = fr[999].timestamp - 0.004
     res = TickPipeline(config).replay(fr)
     assert len(res.segments) == 1 and res.time_backwards == 1
 
@@ -245,7 +246,8 @@ def test_python_can_asc_events_are_not_garbage(tmp_path: Path) -> None:
     p = tmp_path / "events.asc"
     p.write_text(
         "date Sam Sep 30 15:06:13.191 2017\nbase hex  timestamps absolute\ninternal events logged\n"
-        "// version 9.0.0\nBegin Triggerblock Sam Sep 30 15:06:13.191 2017\n   0.000000 Start of measurement\n"
+        "// version 9.0.0\nBegin Triggerblock Sam Sep 30 15:06:13.191 2017\n"
+        "   0.000000 Start of measurement\n"
         "   0.015991 CAN 1 Status:chip status error active\n"
         "   1.015991 1  Statistic: D 0 R 0 XD 0 XR 0 E 0 O 0 B 0.00%\n"
         "   3.098426 1  18EBFF00x       Rx d 8 01 A0 0F A6 60 3B D1 40\n"
@@ -292,3 +294,17 @@ def test_a_directory_without_logs_is_refused_naming_it(
     assert cli_main(["replay", str(d), "--out", str(tmp_path / "e")]) == 2
     err = capsys.readouterr().err
     assert f"{d}: is a directory with no log files" in err
+
+
+def test_damaged_mf4_names_the_damaged_data_block(tmp_path: Path, frames: list[can.Message]) -> None:
+    # asammdf keeps a drive in one deflate-compressed data block: a damaged byte fails its checksum and no
+    # frame of it can be trusted; the error says which region of the file is damaged.
+    good = tmp_path / "drive.mf4"
+    write_log(good, frames)
+    data = bytearray(good.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    bad = tmp_path / "bad.mf4"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(LogFormatError, match=r"in the data block at bytes \d+-\d+") as ei:
+        list(read_log(bad))
+    assert str(bad) in str(ei.value)

@@ -339,10 +339,22 @@ class LogReader:
                 prog.frames += 1
                 yield msg
         except Exception as exc:
-            raise self._error(f"frame {prog.frames}", f"garbled MDF data: {_describe(exc)}") from None
+            problem = f"garbled MDF data{_mdf_blocks(reader)}: {_describe(exc)}"
+            raise self._error(f"frame {prog.frames}", problem) from None
         finally:
             reader.stop()
         prog.bytes_read = prog.bytes_total
+
+
+def _mdf_blocks(reader: Any) -> str:
+    """Where the frames' data blocks lie (the damaged region is one of them): " in bytes A-B, ..."."""
+    groups = getattr(getattr(reader, "_mdf", None), "groups", None) or []
+    spans = [
+        f"{b.address}-{b.address + (b.compressed_size or b.original_size)}"
+        for g in groups
+        for b in getattr(g, "data_blocks", [])
+    ]
+    return f" in the data block at bytes {', '.join(spans[:4])}" if spans else ""
 
 
 def _describe(exc: BaseException) -> str:

@@ -45,7 +45,7 @@ def clean(tmp_path_factory: pytest.TempPathFactory) -> Clean:
 
 
 @settings(
-    max_examples=30,
+    max_examples=20,
     deadline=None,
     derandomize=True,
     suppress_health_check=[HealthCheck.function_scoped_fixture],

@@ -28,7 +28,7 @@ TESTS: Final = Path(__file__).resolve().parent
 
 
 def state_number(i: int) -> LearnedState:
-    return LearnedState(BASE_MASS_KG + i, 50.0, FINGERPRINT, float(i), float(i))
+    return LearnedState(BASE_MASS_KG + i, 50.0, FINGERPRINT, 1.7e9 + i, float(i))  # the loader wants t > 0
 
 
 def load_number(path: Path) -> tuple[int | None, str | None]:

@@ -19,10 +19,28 @@ from can.io.trc import TRCReader
 from can.util import dlc2len
 
 
+class Utf8Lines:
+    """Lines of a binary stream decoded one at a time (UTF-8, strict; CRLF read as LF). Unlike a
+    TextIOWrapper, which decodes blocks of kilobytes ahead, a byte that is not UTF-8 fails its own line
+    only: every line before it reaches the reader."""
+
+    def __init__(self, stream: IO[bytes]) -> None:
+        self._stream = stream
+
+    def readline(self) -> str:
+        raw = self._stream.readline()
+        if raw.endswith(b"\r\n"):
+            raw = raw[:-2] + b"\n"
+        return raw.decode("utf-8")
+
+    def close(self) -> None:
+        self._stream.close()
+
+
 class LineCounter:
     """A text file for python-can's text readers that counts lines and notes an unterminated last line."""
 
-    def __init__(self, f: IO[str], watch: Callable[[int, str], None] | None = None) -> None:
+    def __init__(self, f: IO[str] | Utf8Lines, watch: Callable[[int, str], None] | None = None) -> None:
         self._f = f
         self._watch = watch  # sees every line with its number (AscLineCheck)
         self.line = 0
@@ -35,7 +53,11 @@ class LineCounter:
         return self
 
     def __next__(self) -> str:
-        line = self._f.readline()
+        try:
+            line = self._f.readline()
+        except UnicodeDecodeError:
+            self.line += 1  # the line that did not decode is the next one: name it
+            raise
         if not line:
             raise StopIteration
         self.line += 1

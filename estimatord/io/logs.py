@@ -38,7 +38,7 @@ from typing import IO, Any, Final
 import can
 from can.io.blf import BLFParseError, BLFReader
 
-from estimatord.io.log_lines import TEXT_READERS, AscLineCheck, LastLine, LineCounter
+from estimatord.io.log_lines import TEXT_READERS, AscLineCheck, LastLine, LineCounter, Utf8Lines
 
 #: Formats by suffix: (name, kind). "text" readers get a line-counting file, "binary" a byte-counting one.
 FORMATS: Final[dict[str, tuple[str, str]]] = {
@@ -229,8 +229,7 @@ class LogReader:
     def _read_text(self) -> Generator[can.Message, None, None]:
         raw = _CountingBinary(open(self.path, "rb"))  # noqa: SIM115 (closed by the reader below)
         stream: IO[bytes] = gzip.GzipFile(fileobj=raw, mode="rb") if self.gzip else raw  # type: ignore[assignment]
-        text = io.TextIOWrapper(stream, encoding="utf-8", errors="strict", newline=None)
-        counter = LineCounter(text, self._asc_check if self.format == "asc" else None)
+        counter = LineCounter(Utf8Lines(stream), self._asc_check if self.format == "asc" else None)
         self._where = lambda: f"line {counter.line}"
         prog = self.progress
         last = LastLine(self.format)

@@ -726,7 +726,10 @@ class ReferenceEstimator:
             if hac > 0.0:
                 data_info = min(data_info, 1.0 / hac)
             info = prior_info + data_info
-            mstd = mass * math.sqrt(1.0 / info) / p2s
+            p2_ls, _c = self.unc.least_squares(
+                self.ms, self.ns, self.mm, self.nm, self.thm, self.ths[1], e.series_mass_intercept)
+            lag_std = mass * abs(self.thm - p2_ls) / p2s if self.unc.w > 0.0 else 0.0
+            mstd = math.hypot(mass * math.sqrt(1.0 / info) / p2s, lag_std)
             share = data_info / info
         elif is_pea:
             share = 1.0

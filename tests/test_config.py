@@ -256,7 +256,7 @@ def test_checksum_and_counter_layout_checked(tmp_path: Path) -> None:
     errs = "\n".join(errors_of(write(tmp_path, doc)))
     assert "messages.ECM_Engine1.checksum.signal: profile 2 puts the CRC in byte 0" in errs
     assert "messages.ESP_Brake.counter.max: must be 1..15" in errs
-    assert "messages.ESP_Dynamics: timeout is 1 x cycle time" in errs
+    assert "messages.ESP_Dynamics.timeout_factor: timeout is 1 x cycle time" in errs
     assert "messages.TCM_Gearbox1.checksum: profile 2 needs" in errs
 
 

@@ -101,8 +101,9 @@ def _timeout_factor(ctx: LoadContext, spec: Mapping[str, Any], key: str, cycle_m
             return None
         factor = float(f)
     if not MIN_TIMEOUT_FACTOR <= factor <= MAX_TIMEOUT_FACTOR:
+        given = "timeout_ms" if "timeout_ms" in spec else "timeout_factor"
         ctx.err(
-            key,
+            f"{key}.{given}",
             f"timeout is {factor:g} x cycle time; must be {MIN_TIMEOUT_FACTOR:g}..{MAX_TIMEOUT_FACTOR:g} x",
         )
         return None

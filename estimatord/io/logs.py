@@ -24,11 +24,15 @@ OSError whose text names the file.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import gzip
 import io
+import logging
 import math
 import os
 import stat
+import sys
 import zlib
 from collections.abc import Generator, Iterable, Iterator
 from dataclasses import dataclass
@@ -329,20 +333,73 @@ class LogReader:
         from can.io.mf4 import MF4Reader
 
         prog = self.progress
-        try:
-            reader = MF4Reader(self.path)
-        except Exception as exc:  # asammdf raises its own MdfException and plain ValueErrors
-            raise self._error("MDF structure", f"cannot open MDF file: {_describe(exc)}") from None
+        problem = None
+        with _destructor_errors() as cleanup:
+            try:
+                reader = MF4Reader(self.path)
+            except Exception as exc:  # asammdf raises its own MdfException and plain ValueErrors
+                problem = f"cannot open MDF file: {_describe(exc)}"
+        if problem is not None:
+            raise self._error("MDF structure", problem + _cleanup_note(cleanup))
         try:
             for msg in reader:
                 prog.frames += 1
                 yield msg
         except Exception as exc:
             problem = f"garbled MDF data{_mdf_blocks(reader)}: {_describe(exc)}"
-            raise self._error(f"frame {prog.frames}", problem) from None
         finally:
-            reader.stop()
+            with _destructor_errors() as cleanup:
+                reader.stop()
+                del reader
+        if problem is not None:
+            raise self._error(f"frame {prog.frames}", problem + _cleanup_note(cleanup))
         prog.bytes_read = prog.bytes_total
+
+
+@contextlib.contextmanager
+def _destructor_errors() -> Iterator[list[str]]:
+    """asammdf's MDF object raises from its destructor when the file was damaged (``close`` on a half-built
+    object), which Python prints as an "Exception ignored" traceback on stderr, and asammdf logs what it
+    catches with a traceback. Both are collected here instead (the object is garbage collected while the hook
+    is in place) and the first is added to the LogFormatError that reports the damage."""
+    seen: list[str] = []
+    old = sys.unraisablehook
+
+    def hook(u: Any) -> None:
+        seen.append(_describe(u.exc_value) if u.exc_value is not None else str(u.exc_type))
+
+    # asammdf also logs what it catches inside, with a traceback, through its logger and the console handler
+    # it installs at import: collected alike while we read, its own handlers put back after.
+    mdf_log = logging.getLogger("asammdf")
+    collect = _Collect(seen)
+    was_propagating, own_handlers = mdf_log.propagate, list(mdf_log.handlers)
+    for h in own_handlers:
+        mdf_log.removeHandler(h)
+    mdf_log.addHandler(collect)
+    mdf_log.propagate = False
+    sys.unraisablehook = hook
+    try:
+        yield seen
+    finally:
+        gc.collect()
+        sys.unraisablehook = old
+        mdf_log.removeHandler(collect)
+        for h in own_handlers:
+            mdf_log.addHandler(h)
+        mdf_log.propagate = was_propagating
+
+
+class _Collect(logging.Handler):
+    def __init__(self, into: list[str]) -> None:
+        super().__init__(logging.WARNING)
+        self.into = into
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.into.append(record.getMessage().strip().splitlines()[-1][:200] if record.getMessage() else "")
+
+
+def _cleanup_note(seen: list[str]) -> str:
+    return f" (asammdf's clean-up of the damaged file failed too: {seen[0]})" if seen else ""
 
 
 def _mdf_blocks(reader: Any) -> str:

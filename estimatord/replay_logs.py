@@ -119,6 +119,22 @@ def _init_worker(queue: Any) -> None:
     _progress_queue = queue
 
 
+def _write_csv(
+    csv_path: str | None, frames: int, t_rel: np.ndarray, rows: np.ndarray, error: str | None
+) -> tuple[str | None, str | None]:
+    """Write the estimates (atomically); (the path written or None, the error with what went wrong)."""
+    if csv_path is None:
+        return None, error
+    if frames == 0:
+        # Nothing read: an earlier run's output is worth more than a header-only table.
+        return None, f"{error}; no frames read: {csv_path} left as it was"
+    try:
+        write_estimates_csv(csv_path, t_rel, rows)
+    except OSError as exc:
+        return None, (error + "; " if error else "") + f"{csv_path}: cannot write the estimates: {exc}"
+    return csv_path, error
+
+
 def replay_file(
     index: int,
     log: str,
@@ -180,16 +196,7 @@ def replay_file(
     if reader.skipped_count:
         summary["skipped_lines"] = reader.skipped_count
     summary["mass_suspect_events"] = sum(1 for _, e in res.events if e.kind == "mass_suspect")
-    if csv_path is not None and res.frames == 0:
-        # Nothing read: an earlier run's output is worth more than a header-only table.
-        error = f"{error}; no frames read: {csv_path} left as it was"
-        csv_path = None
-    elif csv_path is not None:
-        try:
-            write_estimates_csv(csv_path, t_rel, res.rows)
-        except OSError as exc:
-            error = (error + "; " if error else "") + f"{csv_path}: cannot write the estimates: {exc}"
-            csv_path = None
+    csv_path, error = _write_csv(csv_path, res.frames, t_rel, res.rows, error)
     if error is not None:
         summary["error"] = error
     summary["replay_wall_s"] = round(time.perf_counter() - wall0, 3)

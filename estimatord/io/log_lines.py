@@ -171,3 +171,8 @@ TEXT_READERS: Final[dict[str, Callable[[Any], Any]]] = {
     "trc": StrictTRCReader,
     "csv": CSVReader,
 }
+
+
+def describe_exception(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__

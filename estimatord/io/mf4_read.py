@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import io
 import logging
 import sys
 from collections.abc import Callable, Generator, Iterator
@@ -49,9 +50,9 @@ def read_mf4(
 @contextlib.contextmanager
 def _destructor_errors() -> Iterator[list[str]]:
     """asammdf's MDF object raises from its destructor when the file was damaged (``close`` on a half-built
-    object), which Python prints as an "Exception ignored" traceback on stderr, and asammdf logs what it
-    catches with a traceback. Both are collected here instead (the object is garbage collected while the hook
-    is in place) and the first is added to the LogFormatError that reports the damage."""
+    object), which Python prints as an "Exception ignored" traceback on stderr; asammdf also logs what it
+    catches with a traceback, or prints one to stdout. All are collected here instead (the object is garbage
+    collected while the hook is in place), the first added to the LogFormatError that reports the damage."""
     seen: list[str] = []
     old = sys.unraisablehook
 
@@ -68,11 +69,16 @@ def _destructor_errors() -> Iterator[list[str]]:
     mdf_log.addHandler(collect)
     mdf_log.propagate = False
     sys.unraisablehook = hook
+    printed = io.StringIO()  # and in places it prints a traceback (format_exc) to stdout
     try:
-        yield seen
+        with contextlib.redirect_stdout(printed):
+            yield seen
+            gc.collect()
     finally:
-        gc.collect()
         sys.unraisablehook = old
+        lines = printed.getvalue().strip().splitlines()
+        if lines:
+            seen.append(lines[-1][:200])
         mdf_log.removeHandler(collect)
         for h in own_handlers:
             mdf_log.addHandler(h)

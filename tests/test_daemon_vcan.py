@@ -28,6 +28,7 @@ import pytest
 from conftest import TIMEOUT_SCALE, interface_up
 from daemon_support import DaemonProc, NotifySink
 
+import estimatord
 from estimatord.config import load_config
 from estimatord.core.estimator import Estimator
 from estimatord.io.e2e import Checksum  # noqa: F401  (import check: the E2E module is the codec's)
@@ -61,6 +62,13 @@ class Drive:
     n_frames: int
     bad_log: Path  # the same with CORRUPT_EVERY-th frames damaged
     n_speed_frames: int  # ESP_VehicleSpeed (0x0FD) frames in the log
+    config: Path  # the reference configuration with DRIVE_MASS_TOLERANCE_PCT
+
+
+#: A 90 s drive is short for the 5 % band (offline, motorway seed 3: first VALID at 74 s of 90); these drives
+#: test the live path and persistence, not the threshold, so they run with a 20 % band: VALID from 55 s on,
+#: half a minute before the SIGTERM at 95 % of the drive, however slowly the guest ticks.
+DRIVE_MASS_TOLERANCE_PCT = 20.0
 
 
 def _write_log(path: Path, frames: Iterator[Any], speed: float, channel: str, corrupt_every: int = 0) -> int:
@@ -84,11 +92,16 @@ def drive(tmp_path_factory: pytest.TempPathFactory, vcan_channel: str) -> Drive:
     from estimatord.sim import scenarios
     from estimatord.sim.traffic import iter_frames
 
-    cfg = load_config(None)
+    folder = tmp_path_factory.mktemp("drive")
+    config = folder / "car.yaml"
+    text = (Path(estimatord.__file__).parent / "data" / "reference.yaml").read_text()
+    assert "\noutput: {}\n" in text
+    band = f"\noutput: {{mass_valid_tolerance_pct: {DRIVE_MASS_TOLERANCE_PCT}}}\n"
+    config.write_text(text.replace("\noutput: {}\n", band))
+    cfg = load_config(config)
     res = scenarios.run_scenario(SCENARIO, 3, config=cfg, duration_s=DRIVE_S)
     est = Estimator(cfg.vehicle, cfg.estimator, cfg.supervisor, cfg.output, cfg.available)
     offline = est.run(res.signals)
-    folder = tmp_path_factory.mktemp("drive")
     log = folder / "drive.log"
     n = _write_log(log, iter_frames(res.ecu_values, res.schedules, res.dt_s, cfg), SPEED, vcan_channel)
     bad = folder / "drive-damaged.log"
@@ -97,7 +110,8 @@ def drive(tmp_path_factory: pytest.TempPathFactory, vcan_channel: str) -> Drive:
     )
     n_speed = sum(1 for line in log.read_text().splitlines() if " 0FD#" in line)
     return Drive(
-        res.truth["t_s"], res.truth["mass_kg"], res.truth["gradient_pct"], offline, log, n, bad, n_speed
+        res.truth["t_s"], res.truth["mass_kg"], res.truth["gradient_pct"], offline, log, n, bad, n_speed,
+        config,
     )
 
 
@@ -204,7 +218,7 @@ def _run_drive(drive: Drive, tmp: Path, *, term_at: float, noise: bool = False) 
     """Daemon + candump + canplayer; SIGTERM when ``term_at`` (fraction of the playback) has passed."""
     tmp.mkdir(parents=True, exist_ok=True)
     sink = NotifySink(tmp)
-    d = _start_daemon(tmp, sink)
+    d = _start_daemon(tmp, sink, ["--config", str(drive.config)])
     cap = Capture(tmp / "out.candump", "vcan0")
     noise_procs: list[subprocess.Popen[bytes]] = []
     try:

@@ -84,6 +84,10 @@ class TickPipeline:
         )
         self.dt = float(self.estimator.dt)
         self._available = np.asarray(config.available, dtype=bool)
+        self._reset_drive()
+
+    def _reset_drive(self) -> None:
+        """Per-drive bookkeeping as at a fresh start: nothing restored, no door/ignition edge, no stop."""
         self.builder = EstimateBuilder()
         self.restored = False
         self.adapted_this_drive_s = 0.0
@@ -113,12 +117,7 @@ class TickPipeline:
         for kind, n in counters.items():
             self.decoder.counters[kind] += n
         self.estimator.reset()
-        self.builder = EstimateBuilder()
-        self.restored = False
-        self.adapted_this_drive_s = 0.0
-        self.adapted_total_s = 0.0
-        self._prev_door = 0.0
-        self._prev_ign = math.nan
+        self._reset_drive()
 
     # ------------------------------------------------------------------------------------ live, per tick --
     def tick(self, now: float) -> TickResult:

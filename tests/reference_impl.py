@@ -670,7 +670,6 @@ class ReferenceEstimator:
                     self.ms[1][1] += g1 * (1.0 + ww)
                     self.ns[0] += g1 * uf * (y0 + ww * y1)
                     self.ns[1] += g1 * (y0 + ww * y1)
-                    self.unc.force_row(uf, y0)
                     self.ths[0] = self.thm
                     gs = [e.series_mass_gamma, e.series_mass_gamma, 0.0]
                     sol = self.implicit_step(self.ms, self.ns, self.ths, gs, [0.0, 0.0, 0.0])

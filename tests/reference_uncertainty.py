@@ -32,8 +32,6 @@ class ReferenceUncertainty:
         self.w = 0.0
         self.g_lp = [0.0, 0.0]
         self.g_cov = [0.0, 0.0, 0.0]
-        self.ms0 = [0.0, 0.0, 0.0]
-        self.ns0 = [0.0, 0.0]
 
     def offset_gain(self, x: dict[str, float], avail: dict[str, bool]) -> float:
         v = self.vehicle
@@ -85,11 +83,6 @@ class ReferenceUncertainty:
         self.res_lp_var += g1 * (self.res_lp**2 - self.res_lp_var)
         self.res_w += g1 * (1.0 - self.res_w)
         self.w += g1 * (1.0 - self.w)
-
-    def force_row(self, uf: float, y0: float) -> None:
-        g1 = 1.0 - self.am
-        self.ms0 = [self.am * m + g1 * inc for m, inc in zip(self.ms0, (uf * uf, uf, 1.0), strict=True)]
-        self.ns0 = [self.am * self.ns0[0] + g1 * uf * y0, self.am * self.ns0[1] + g1 * y0]
 
     @staticmethod
     def least_squares(ms: list[list[float]], ns: list[float], mm: float, nm: float, thm: float, c: float,

@@ -93,10 +93,6 @@ def restore(st: np.ndarray, pr: np.ndarray, mass: float, std: float) -> None:
         st[L.S_G_LP + i] = 0.0
     for i in range(3):
         st[L.S_G_COV + i] = 0.0
-    for i in range(3):
-        st[L.S_MS0 + i] = 0.0
-    st[L.S_NS0] = 0.0
-    st[L.S_NS0 + 1] = 0.0
     st[L.S_RLS_TH] = p2
     st[L.S_RLS_I] = 1.0
     st[L.S_RM_TH + 1] = p2

@@ -193,8 +193,6 @@ S_SM_VAR: Final = _ns()  # residual variance of the mass estimator's rows (its s
 # the residual's correlation time, by batch means: its variance, its low-pass (time constant RES_WINDOW_S)
 # and that low-pass's variance, all over accepted data
 S_RES_VAR: Final = _ns()
-S_MS0: Final = _ns(3)  # the force row's own share of M_s ([00, 01, 11]) and of N_s: its own slope
-S_NS0: Final = _ns(2)
 S_G_LP: Final = _ns(2)  # the mass rows' score: low-pass and its covariance (uncertainty.score_batch_means)
 S_G_COV: Final = _ns(3)
 S_SM_W: Final = _ns()  # total weight of the accepted ticks in those averages (their start-up correction)

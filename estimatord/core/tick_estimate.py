@@ -19,7 +19,6 @@ from .route import III_A, MethodRoute
 from .tick_signals import CORRUPTING
 from .uncertainty import (
     accumulate_sensitivity,
-    force_row_share,
     residual_correlation,
     rows_least_squares,
     score_batch_means,
@@ -133,7 +132,6 @@ def _series_mass_intercept(
     msr[4] += g1 * (1.0 + ww)
     nsr[0] += g1 * uf * (y0 + ww * y1)
     nsr[1] += g1 * (y0 + ww * y1)
-    force_row_share(st, pr, uf, y0)
     thsr[0] = st[L.S_THM]
     update_law(
         thsr, msr, nsr, pr[L.P_SGAM3 : L.P_SGAM3 + 3], pr[L.P_OMEGA : L.P_OMEGA + 3],

@@ -81,37 +81,12 @@ def statistical_correlation_s(st: np.ndarray, pr: np.ndarray) -> float:
 
 
 @njit()
-def force_row_share(st: np.ndarray, pr: np.ndarray, uf: float, y0: float) -> None:
-    """The force row's own part of the mass estimator's regressor (with intercept), forgotten alike."""
-    am = pr[L.P_AFF_SM]
-    g1 = 1.0 - am
-    for i, inc in enumerate((uf * uf, uf, 1.0)):
-        st[L.S_MS0 + i] = am * st[L.S_MS0 + i] + g1 * inc
-    st[L.S_NS0] = am * st[L.S_NS0] + g1 * uf * y0
-    st[L.S_NS0 + 1] = am * st[L.S_NS0 + 1] + g1 * y0
-
-
-@njit()
-def _slope(m00: float, m01: float, m11: float, n0: float, n1: float) -> float:
+def intercept_regressor(st: np.ndarray) -> tuple[float, float, float, float]:
+    """(M00, M01, M11, det) of the mass estimator's slope-and-intercept regressor M_s; det is 0.0 where
+    M_s is singular to working precision (no usable slope yet)."""
+    m00, m01, m11 = st[L.S_MS], st[L.S_MS + 1], st[L.S_MS + 4]
     det = m00 * m11 - m01 * m01
-    if not det > 1e-9 * max(m00 * m11, 1e-300):
-        return math.nan
-    s: float = (m11 * n0 - m01 * n1) / det
-    return s
-
-
-@njit()
-def row_disagreement_rel(st: np.ndarray, pr: np.ndarray) -> float:
-    """|slope of the force row alone - slope of the accelerometer row alone| / p2: how far the two
-    independent ways to the mass disagree (0 without fusion or without data for both)."""
-    if pr[L.P_SM_ICEPT] < 0.5:
-        return 0.0
-    f00, f01, f11 = st[L.S_MS0], st[L.S_MS0 + 1], st[L.S_MS0 + 2]
-    s_force = _slope(f00, f01, f11, st[L.S_NS0], st[L.S_NS0 + 1])
-    s_accel = _slope(st[L.S_MS] - f00, st[L.S_MS + 1] - f01, st[L.S_MS + 4] - f11,
-                     st[L.S_NS] - st[L.S_NS0], st[L.S_NS + 1] - st[L.S_NS0 + 1])
-    d = abs(s_force - s_accel) / st[L.S_THM]
-    return d if math.isfinite(d) else 0.0
+    return m00, m01, m11, (det if det > 1e-12 * max(m00 * m11, 1e-300) else 0.0)
 
 
 @njit()
@@ -126,9 +101,8 @@ def rows_least_squares(st: np.ndarray, pr: np.ndarray) -> tuple[float, float]:
     """(p2, c): the least-squares solution of the mass estimator's rows so far (M_s⁻¹N_s, or N_m/M_m
     without the intercept); the estimator's own values while that is singular."""
     if pr[L.P_SM_ICEPT] > 0.5:
-        m00, m01, m11 = st[L.S_MS], st[L.S_MS + 1], st[L.S_MS + 4]
-        det = m00 * m11 - m01 * m01
-        if det > 1e-12 * max(m00 * m11, 1e-300):
+        m00, m01, m11, det = intercept_regressor(st)
+        if det != 0.0:
             n0, n1 = st[L.S_NS], st[L.S_NS + 1]
             return (m11 * n0 - m01 * n1) / det, (m00 * n1 - m01 * n0) / det
         return st[L.S_THM], st[L.S_THS + 1]
@@ -163,9 +137,8 @@ def slope_variance_hac(st: np.ndarray, pr: np.ndarray) -> float:
     lam = -math.log(pr[L.P_AFF_SM]) / pr[L.P_DT]
     c00, c01, c11 = st[L.S_G_COV], st[L.S_G_COV + 1], st[L.S_G_COV + 2]
     if pr[L.P_SM_ICEPT] > 0.5:
-        m00, m01, m11 = st[L.S_MS], st[L.S_MS + 1], st[L.S_MS + 4]
-        det = m00 * m11 - m01 * m01
-        if not det > 1e-12 * max(m00 * m11, 1e-300):
+        _m00, m01, m11, det = intercept_regressor(st)
+        if det == 0.0:
             return 0.0
         sandwich = (m11 * m11 * c00 - 2.0 * m11 * m01 * c01 + m01 * m01 * c11) / (det * det)
     else:
@@ -210,9 +183,8 @@ def _slope_shift(st: np.ndarray, pr: np.ndarray, j: int) -> float:
     """δp2 per unit of error j: (M_s⁻¹ D_j)[0] with the intercept, D_j[0]/M_m without; 0 without data."""
     d0 = st[L.S_SENS + 2 * j]
     if pr[L.P_SM_ICEPT] > 0.5:
-        m00, m01, m11 = st[L.S_MS], st[L.S_MS + 1], st[L.S_MS + 4]
-        det = m00 * m11 - m01 * m01
-        if not det > 1e-12 * max(m00 * m11, 1e-300):
+        _m00, m01, m11, det = intercept_regressor(st)
+        if det == 0.0:
             return 0.0
         shift: float = (m11 * d0 - m01 * st[L.S_SENS + 2 * j + 1]) / det
         return shift

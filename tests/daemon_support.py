@@ -134,3 +134,13 @@ def daemon(args: Sequence[str], env: dict[str, str] | None = None) -> Iterator[D
         yield d
     finally:
         d.kill()
+
+
+def wait_until(pred: Callable[[], bool], timeout: float) -> bool:
+    """Poll ``pred`` until it holds or ``timeout`` (a failure guard, not a timing assertion) runs out."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.02)
+    return pred()

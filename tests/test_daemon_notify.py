@@ -10,12 +10,11 @@ from __future__ import annotations
 import signal
 import time
 import uuid
-from collections.abc import Callable
 from datetime import datetime
 from pathlib import Path
 
 from conftest import TIMEOUT_SCALE
-from daemon_support import NotifySink, daemon
+from daemon_support import NotifySink, daemon, wait_until
 
 
 def _ts(ev: dict[str, object]) -> float:
@@ -50,43 +49,34 @@ def test_ready_watchdog_stall_stopping(tmp_path: Path) -> None:
             assert "STATUS" in first and "starting" in first["STATUS"] and "READY" not in first
             # Healthy: pings keep coming (wait for three of them; the guard only bounds a hang).
             guard = 60 * TIMEOUT_SCALE
-            assert _wait(lambda: len(_pings(sink, after=ready_at)) >= 3, guard), d.log_text()
+            assert wait_until(lambda: len(_pings(sink, after=ready_at)) >= 3, guard), d.log_text()
             # Stall the control task (the event loop itself stays alive): the pings must stop. The daemon
             # says how many it had sent when it withheld the next one.
             n_stalls = len(d.named("loop_stalled"))
             stall.touch()
-            assert _wait(lambda: len(d.named("loop_stalled")) > n_stalls, guard), d.log_text()
+            assert wait_until(lambda: len(d.named("loop_stalled")) > n_stalls, guard), d.log_text()
             stalled = d.named("loop_stalled")[n_stalls]
             sent_before = int(stalled["pings_sent"])
             # Recovers: pings resume, and the first ping after the stall was sent after the file was gone.
             t_unlink = time.time()
             stall.unlink()
-            assert _wait(lambda: len(d.named("watchdog_resumed")) > n_stalls, guard), d.log_text()
+            assert wait_until(lambda: len(d.named("watchdog_resumed")) > n_stalls, guard), d.log_text()
             resumed = d.named("watchdog_resumed")[n_stalls]
             assert int(resumed["pings_sent"]) == sent_before + 1  # not one ping while stalled
-            assert _wait(lambda: len(sink.times("WATCHDOG")) >= sent_before + 1, guard)
+            assert wait_until(lambda: len(sink.times("WATCHDOG")) >= sent_before + 1, guard)
             assert sink.times("WATCHDOG")[sent_before] >= t_unlink
             n_before_stop = len(sink.messages)
             rc = d.terminate(signal.SIGTERM, timeout=guard)
             assert rc == 0, d.log_text()
             stopped = d.named("stopped")
             assert stopped and stopped[0]["reason"] == "SIGTERM"
-            assert _wait(lambda: any("STOPPING" in f for _, f in sink.messages[n_before_stop:]), guard)
+            assert wait_until(lambda: any("STOPPING" in f for _, f in sink.messages[n_before_stop:]), guard)
     finally:
         sink.close()
 
 
 def _pings(sink: NotifySink, after: float) -> list[float]:
     return [t for t in sink.times("WATCHDOG") if t > after]
-
-
-def _wait(pred: Callable[[], bool], timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return pred()
 
 
 def test_no_notify_socket_still_runs(tmp_path: Path) -> None:

@@ -7,14 +7,13 @@ from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import can
 import cantools
 import pytest
 from conftest import TIMEOUT_SCALE
-from daemon_support import DaemonProc, NotifySink
+from daemon_support import DaemonProc, NotifySink, wait_until
 
 from estimatord.config import data_path
 from estimatord.vocab.types import EstimateStatus
@@ -22,15 +21,6 @@ from estimatord.vocab.types import EstimateStatus
 pytestmark = pytest.mark.vcan
 
 OUT = {0x3A0: ("ESTD_Mass", "MassStatus"), 0x3A1: ("ESTD_Gradient", "GradientStatus")}
-
-
-def _wait(pred: Callable[[], bool], timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return pred()
 
 
 def _start(tmp: Path, sink: NotifySink, channel: str, env: dict[str, str] | None = None) -> DaemonProc:
@@ -49,7 +39,7 @@ def test_a_failing_tick_shows_fault_at_once_and_starves_the_watchdog(
     try:
         assert sink.wait_for("READY", 300 * TIMEOUT_SCALE) is not None, d.log_text()
         guard = 30 * TIMEOUT_SCALE
-        assert _wait(lambda: len(sink.times("WATCHDOG")) >= 2, guard), d.log_text()
+        assert wait_until(lambda: len(sink.times("WATCHDOG")) >= 2, guard), d.log_text()
         fault_file.touch()
         t_fault = time.time()
         # The first mass and gradient frames after the fault say FAULT: within one output cycle.

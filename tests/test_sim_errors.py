@@ -90,6 +90,7 @@ SWITCHES: list[tuple[str, object, dict[str, object], set[int] | None]] = [
     ("shift_torque_error", REAL.shift_torque_error, {"converter_multiplication_unreported": True},
      {IN_ENGINE_TORQUE}),
     ("torque_scale_error_pct", 5.0, {}, {IN_ENGINE_TORQUE}),
+    ("torque_offset_injected_nm", 5.0, {}, {IN_ENGINE_TORQUE}),
     ("brake_gain_event_pct", REAL.brake_gain_event_pct, {}, None),
     ("brake_report_scale", 1.75, {}, {IN_BRAKE_PRESSURE, IN_BRAKE_TORQUE}),
     ("brake_pressure_noise_bar", REAL.brake_pressure_noise_bar, {}, {IN_BRAKE_PRESSURE, IN_BRAKE_TORQUE}),
@@ -180,6 +181,13 @@ def test_fig7_brake_scale_only_while_braking_and_torque_scale_exact() -> None:
     np.testing.assert_array_equal(p1[~braking], p0[~braking])
     np.testing.assert_allclose(r1.signals[:, IN_ENGINE_TORQUE], 0.96 * r0.signals[:, IN_ENGINE_TORQUE],
                                rtol=1e-12, atol=1e-12)
+
+
+def test_injected_torque_offset_is_added_before_the_scale_error() -> None:
+    r0 = _run(CLEAN)
+    r1 = _run(dataclasses.replace(CLEAN, torque_offset_injected_nm=5.0, torque_scale_error_pct=-4.0))
+    expected = 0.96 * (r0.signals[:, IN_ENGINE_TORQUE] + 5.0)
+    np.testing.assert_allclose(r1.signals[:, IN_ENGINE_TORQUE], expected, rtol=1e-12, atol=1e-9)
 
 
 def test_realistic_values_sit_on_the_dbc_grid_and_hold_per_cycle() -> None:

@@ -33,6 +33,8 @@ def add_parser(sub: Any) -> None:
                    help="reporting errors: all off, or at production-car levels (default)")
     p.add_argument("--torque-scale-error-pct", type=float, default=None, metavar="B",
                    help="constant scale error of the reported engine torque, percent")
+    p.add_argument("--torque-offset-nm", type=float, default=None, metavar="NM",
+                   help="known constant offset added to the reported engine torque at the crank, Nm")
     p.add_argument("--brake-report-scale", type=float, default=None, metavar="S",
                    help="scale of the reported braking while braking (Fig. 7 uses 1.75)")
     p.add_argument("--speed-trace", metavar="CSV", help="drive this speed trace (columns t_s, v_mps)")
@@ -100,6 +102,8 @@ def _simulate(args: argparse.Namespace) -> int:
     errors = ErrorModel.preset(args.errors)
     if args.brake_report_scale is not None:
         errors = errors.with_(brake_report_scale=float(args.brake_report_scale))
+    if args.torque_offset_nm is not None:
+        errors = errors.with_(torque_offset_injected_nm=float(args.torque_offset_nm))
     t0 = time.perf_counter()
     try:
         result = run_scenario(

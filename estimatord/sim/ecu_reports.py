@@ -175,6 +175,7 @@ def _engine_signals(sig: np.ndarray, truth: dict[str, np.ndarray], vehicle: Vehi
         tq = tq + errors.torque_transient_bias_s * z.u_trans * np.gradient(base, dt)
     tq = tq * (1.0 + errors.torque_slow_error_pct / 100.0 * z.ar_torque)
     tq = tq + errors.torque_offset_nm * z.z_off + errors.torque_noise_nm * z.z_torque_noise
+    tq = tq + errors.torque_offset_injected_nm
     tq = tq * (1.0 + errors.torque_scale_error_pct / 100.0)
     sig[:, IN_ENGINE_TORQUE] = tq
     sig[:, IN_ENGINE_SPEED] = truth["engine_speed_rpm"] + errors.rpm_noise * z.z_rpm[:, 0]

@@ -13,7 +13,9 @@ docs; the paper's figures are quoted where it gives them). The sources:
   F = η·i·T/r − m_eq(g)·dv/dt). On top: a first-order reporting lag, a transient bias proportional to the rate
   of change of torque, a slowly wandering relative error, a constant offset, white noise, an error during
   shifts (the report misses the gearbox's torque-reduction request), and a constant scale error b% for the
-  benchmark (``torque_scale_error_pct``: no estimator can tell it from mass);
+  benchmark (``torque_scale_error_pct``: no estimator can tell it from mass) and a known constant offset
+  (``torque_offset_injected_nm``, for the calibration's recovery tests; the random per-drive offset above
+  stays as it is);
 * **brakes** (section III-C: "extremely unlikely that the reported braking effort would correlate with more
   than 15% accuracy"): the true brake gain differs from the nominal one by up to ±15 % per brake event and
   fades with disc temperature, while the reported pressure and torque are computed with the nominal gain; and
@@ -109,6 +111,7 @@ class ErrorModel:
     torque_noise_nm: float = 1.0
     shift_torque_error: float = 1.0  # fraction of the shift's engine torque reduction missing in the report
     torque_scale_error_pct: float = 0.0  # constant scale error b % (benchmark)
+    torque_offset_injected_nm: float = 0.0  # a known constant offset at the crank (calibration tests)
     # --- brakes (act on the true gain; the ECU reports with the nominal gain) ---
     brake_gain_event_pct: float = 15.0  # true gain uniform within ±this of nominal, per brake event
     brake_fade: bool = True

@@ -111,3 +111,20 @@ def test_a_huge_value_is_quoted_as_a_short_excerpt(tmp_path: Path) -> None:
     errs = [e for e in errors_of(p) if "vehicle.mass_kg" in e]
     assert len(errs) == 1 and "must be a number, got [0, 1, 2" in errs[0]
     assert len(errs[0]) < 200
+
+
+def test_a_key_given_twice_names_both_lines(tmp_path: Path) -> None:
+    """PyYAML keeps the last of two equal keys silently (the reference file once had a whole block twice)."""
+    text = REFERENCE.read_text()
+    p = tmp_path / "twice.yaml"
+    p.write_text(text.replace("vehicle:\n", "vehicle:\n  mass_kg: 2400.0\n", 1))
+    line = text.splitlines().index("vehicle:") + 2
+    (err,) = errors_of(p)
+    assert str(p) in err and "'mass_kg' given twice" in err and f"at lines {line} and" in err
+
+
+def test_a_merge_key_may_be_overridden(tmp_path: Path) -> None:
+    p = tmp_path / "merge.yaml"
+    p.write_text("x-base: &b {a: 1, b: 2}\nthing:\n  <<: *b\n  a: 3\n")
+    errs = errors_of(p)  # unknown sections only: the override itself is YAML's merge rule, not a mistake
+    assert errs and not any("given twice" in e for e in errs), errs

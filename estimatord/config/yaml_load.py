@@ -73,6 +73,28 @@ class _LimitedLoader(yaml.SafeLoader):
             _check_expansion(node)
         return node
 
+    def construct_mapping(self, node: MappingNode, deep: bool = False) -> dict[Any, Any]:
+        _refuse_duplicate_keys(node)
+        return super().construct_mapping(node, deep=deep)
+
+
+def _refuse_duplicate_keys(node: MappingNode) -> None:
+    """A key given twice in one mapping is an error: PyYAML would keep the last one without a word.
+
+    Keys brought in by a merge (``<<: *base``) may be overridden, as YAML's merge-key rules intend.
+    """
+    first: dict[str, int] = {}
+    for key_node, _ in node.value:
+        if not isinstance(key_node, ScalarNode) or key_node.tag == "tag:yaml.org,2002:merge":
+            continue
+        line = int(key_node.start_mark.line) + 1
+        if key_node.value in first:
+            raise _LimitError(
+                f"key {key_node.value[:60]!r} given twice in one mapping, at lines {first[key_node.value]} "
+                f"and {line}: remove one (YAML would silently keep the last)"
+            )
+        first[key_node.value] = line
+
 
 def _children(node: Node) -> list[Node]:
     if isinstance(node, SequenceNode):

@@ -131,18 +131,6 @@ vehicle:
   accel_bias_mps2: 0.03             # accelerometer bias, mounting pitch included
   speed_scale_accuracy_pct: 0.3     # vehicle speed (rolling radius)
   pitch_accuracy_rad_per_mps2: 0.0005
-  # The body's squat/dive on its suspension, from the suspension's design: 1.7 deg per g nose up when
-  # accelerating. The accelerometer reads g*sin(pitch) of it as acceleration (3 % of it here); corrected.
-  pitch_rad_per_mps2: 0.0030
-  # How far the inputs are trusted, one standard deviation each (README "Spread and status"): they enter the
-  # published spread through the excitation the estimator used. From the ECUs' specifications; a
-  # calibration shrinks them. Not part of the fingerprint (a changed accuracy keeps the learned mass).
-  torque_accuracy_pct: 1.0          # scale of the reported engine torque
-  torque_offset_nm: 2.0             # constant offset of the reported engine torque (crank)
-  brake_gain_accuracy_pct: 10.0     # brake pressure-to-force gain
-  accel_bias_mps2: 0.03             # accelerometer bias, mounting pitch included
-  speed_scale_accuracy_pct: 0.3     # vehicle speed (rolling radius)
-  pitch_accuracy_rad_per_mps2: 0.0005
 
 estimator:
   # III-B (in-series): on the benchmark's tuning seeds (101-103) it beats the III-A output filter (pea) on

@@ -126,6 +126,8 @@ def test_output_frames_match_vocabulary() -> None:
     [
         ("dbc/reference.dbc", "reference.dbc"),
         ("dbc/estimatord_outputs.dbc", "estimatord_outputs.dbc"),
+        ("dbc/j1939_truck.dbc", "j1939_truck.dbc"),
+        ("dbc/estimatord_outputs_j1939.dbc", "estimatord_outputs_j1939.dbc"),
         ("config/reference.yaml", "reference.yaml"),
     ],
 )

@@ -19,9 +19,10 @@ from estimatord.config.schema import (
     CounterConfig,
     MessageSpec,
 )
+from estimatord.io import j1939
 from estimatord.io.dbc import OUTPUT_MESSAGES, Message
 
-_ALLOWED: Final = ["cycle_time_ms", "timeout_factor", "timeout_ms", "counter", "checksum"]
+_ALLOWED: Final = ["cycle_time_ms", "timeout_factor", "timeout_ms", "counter", "checksum", "source_address"]
 
 
 def build_messages(
@@ -52,6 +53,7 @@ def build_messages(
         built = _build_message(ctx, msg, spec, f"messages.{name}")
         if built is not None:
             out[name] = built
+    _check_pgn_clashes(ctx, [m for m in out.values() if m.name not in outputs])
     return out
 
 
@@ -72,18 +74,64 @@ def _build_message(ctx: LoadContext, msg: Message, spec: Mapping[str, Any], key:
         return None
     counter = build_counter(ctx, msg, spec.get("counter"), f"{key}.counter")
     checksum = build_checksum(ctx, msg, spec.get("checksum"), f"{key}.checksum", counter)
-    if counter is MISSING or checksum is MISSING:
+    source = _j1939_source(ctx, msg, spec.get("source_address"), f"{key}.source_address")
+    if counter is MISSING or checksum is MISSING or source is MISSING:
         return None
+    frame_id = msg.frame_id
+    if source is not None and source != j1939.ANY_SOURCE and msg.name in set(OUTPUT_MESSAGES.values()):
+        frame_id = j1939.with_source(frame_id, source)  # estimatord's own group, from its own address
     return MessageSpec(
         name=msg.name,
-        frame_id=msg.frame_id,
+        frame_id=frame_id,
         is_extended=bool(msg.is_extended_frame),
         dlc=msg.length,
         cycle_time_s=cycle_ms / 1000.0,
         timeout_s=factor * cycle_ms / 1000.0,
         counter=counter,
         checksum=checksum,
+        j1939_source=source,
     )
+
+
+def _j1939_source(ctx: LoadContext, msg: Message, raw: Any, key: str) -> Any:
+    """J1939 matching (io/j1939.py): None (exact identifier), ANY_SOURCE, a source address, or MISSING.
+
+    A message of a J1939 DBC (``VFrameFormat`` J1939PG) is matched by its PGN from any sender unless
+    ``source_address`` names one (``dbc``: the DBC's identifier's, or a number 0-253); ``source_address`` on
+    any other 29-bit message switches PGN matching on.
+    """
+    is_j1939 = getattr(msg, "protocol", None) == "j1939"
+    if raw is None:
+        return j1939.ANY_SOURCE if is_j1939 else None
+    if not msg.is_extended_frame:
+        ctx.err(key, f"{msg.name} has an 11-bit identifier: J1939 source addresses need a 29-bit one")
+        return MISSING
+    if raw == "any":
+        return j1939.ANY_SOURCE
+    if raw == "dbc":
+        return j1939.source_address(msg.frame_id)
+    if isinstance(raw, bool) or not isinstance(raw, int) or not 0 <= raw <= 253:
+        ctx.err(key, f"must be any, dbc or a source address 0..253 (254 is the null address), got {raw!r}")
+        return MISSING
+    return raw
+
+
+def _check_pgn_clashes(ctx: LoadContext, specs: Sequence[MessageSpec]) -> None:
+    """Two received messages must not match the same frame (same PGN, one of them from any sender)."""
+    seen: dict[int, list[MessageSpec]] = {}
+    for m in specs:
+        if m.j1939_source is None:
+            continue
+        pgn = j1939.pgn_of(m.frame_id)
+        for other in seen.get(pgn, []):
+            sources = {m.j1939_source, other.j1939_source}
+            if j1939.ANY_SOURCE in sources or len(sources) == 1:
+                ctx.err(
+                    f"messages.{m.name}.source_address",
+                    f"{m.name} and {other.name} are both PGN {pgn} (0x{pgn:04X}) and would match the same "
+                    "frames: give each its source_address (dbc, or a number)",
+                )
+        seen.setdefault(pgn, []).append(m)
 
 
 def _timeout_factor(ctx: LoadContext, spec: Mapping[str, Any], key: str, cycle_ms: float) -> float | None:

@@ -123,6 +123,9 @@ class MessageSpec:
     timeout_s: float
     counter: CounterConfig | None = None
     checksum: ChecksumConfig | None = None
+    # J1939 (io/j1939.py): None matches the exact identifier; otherwise the PGN, from this source address
+    # or from any (ANY_SOURCE, -1).
+    j1939_source: int | None = None
 
 
 @dataclass(frozen=True)

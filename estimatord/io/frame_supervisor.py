@@ -18,6 +18,7 @@ import can
 import cantools
 
 from estimatord.config import Config, MessageSpec
+from estimatord.io import j1939
 from estimatord.io.e2e import Checksum
 from estimatord.io.message_layout import checksum_for
 
@@ -74,6 +75,7 @@ class FrameSupervisor:
     def __init__(self, config: Config, names: Sequence[str]) -> None:
         self.counters = new_counters()
         self.by_id: dict[tuple[int, bool], RxState] = {}
+        self.by_pgn: dict[tuple[int, int], RxState] = {}  # J1939: (PGN, source address or ANY_SOURCE)
         self.by_name: dict[str, RxState] = {}
         for name in names:
             spec = config.messages[name]
@@ -89,8 +91,28 @@ class FrameSupervisor:
                 max_lost=spec.counter.max_lost if spec.counter else 0,
                 counters=new_counters(),
             )
-            self.by_id[(spec.frame_id, spec.is_extended)] = st
+            if spec.j1939_source is None:
+                self.by_id[(spec.frame_id, spec.is_extended)] = st
+            else:
+                self.by_pgn[j1939.match_key(spec.frame_id, spec.j1939_source)] = st
             self.by_name[name] = st
+
+    @property
+    def can_filters(self) -> list[dict[str, Any]]:
+        """python-can filters (kernel-side on socketcan) passing exactly the supervised messages.
+
+        A J1939 group passes on its 18-bit PGN part (any priority) and, if configured, its source address.
+        """
+        return [
+            j1939.kernel_filter(st.spec.frame_id, st.spec.j1939_source)
+            if st.spec.j1939_source is not None
+            else {
+                "can_id": st.spec.frame_id,
+                "can_mask": 0x1FFFFFFF if st.spec.is_extended else 0x7FF,
+                "extended": st.spec.is_extended,
+            }
+            for st in self.by_name.values()
+        ]
 
     def _count(self, st: RxState | None, kind: str, n: int = 1) -> None:
         self.counters[kind] += n
@@ -103,6 +125,8 @@ class FrameSupervisor:
             self._count(None, "error_frame")
             return None
         st = self.by_id.get((msg.arbitration_id, bool(msg.is_extended_id)))
+        if st is None and self.by_pgn and msg.is_extended_id:
+            st = self._by_pgn(msg.arbitration_id)
         if st is None:
             self._count(None, "unknown_id")
             return None
@@ -134,6 +158,12 @@ class FrameSupervisor:
         st.last_frame_ts = float(msg.timestamp)
         self._count(st, "rx")
         return st, raw
+
+    def _by_pgn(self, can_id: int) -> RxState | None:
+        """A J1939 group: from its configured sender first, else from any."""
+        pgn = j1939.pgn_of(can_id)
+        st = self.by_pgn.get((pgn, j1939.source_address(can_id)))
+        return st if st is not None else self.by_pgn.get((pgn, j1939.ANY_SOURCE))
 
     def _check_counter(self, st: RxState, value: int, now: float) -> bool:
         last = st.last_counter

@@ -54,10 +54,7 @@ class OutputDecoder:
 
     @property
     def can_filters(self) -> list[dict[str, Any]]:
-        return [
-            {"can_id": st.spec.frame_id, "can_mask": 0x7FF, "extended": False}
-            for st in self._sup.by_name.values()
-        ]
+        return self._sup.can_filters
 
     def decode(self, msg: can.Message, now: float) -> str | None:
         """Take one frame arrived at ``now``; the role it updated, or None if dropped or not an output."""

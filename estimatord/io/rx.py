@@ -107,14 +107,7 @@ class InputDecoder:
     @property
     def can_filters(self) -> list[dict[str, Any]]:
         """python-can filters (kernel-side on socketcan) passing exactly the configured input IDs."""
-        return [
-            {
-                "can_id": st.spec.frame_id,
-                "can_mask": 0x1FFFFFFF if st.spec.is_extended else 0x7FF,
-                "extended": st.spec.is_extended,
-            }
-            for st in self._sup.by_name.values()
-        ]
+        return self._sup.can_filters
 
     def decode(self, msg: can.Message, now: float) -> bool:
         """Take one received frame (``now``: its monotonic arrival time). True if it was accepted."""

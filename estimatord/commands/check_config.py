@@ -10,7 +10,8 @@ import argparse
 import sys
 from typing import Any
 
-from estimatord.config import ConfigError, load_config, report_config_error
+from estimatord.config import ConfigError, MessageSpec, load_config, report_config_error
+from estimatord.io import j1939
 
 
 def add_parser(sub: Any) -> None:
@@ -50,12 +51,13 @@ def run(args: argparse.Namespace) -> int:
             f"{m.checksum.scheme} {m.checksum.signal}" if m.checksum else "no checksum",
         ]
         print(
-            f"  in  {m.name} 0x{m.frame_id:03X} dlc {m.dlc}: cycle {m.cycle_time_s * 1000:g} ms, "
+            f"  in  {m.name} {_address(m)} dlc {m.dlc}: cycle {m.cycle_time_s * 1000:g} ms, "
             f"timeout {m.timeout_s * 1000:g} ms, {', '.join(checks)}"
         )
     for o in cfg.outputs.values():
         m = cfg.messages[o.message]
         print(f"  out {o.role}: {m.name} 0x{m.frame_id:03X} every {o.cycle_time_s * 1000:g} ms")
+
     v = cfg.vehicle
     print(
         f"  vehicle: {v.mass_kg:g} kg ({v.mass_min_kg:g}..{v.mass_max_kg:g}), {v.n_gears} gears, "
@@ -63,3 +65,12 @@ def run(args: argparse.Namespace) -> int:
     )
     print(f"  fingerprint: {cfg.fingerprint()}")
     return 0
+
+
+def _address(m: MessageSpec) -> str:
+    """How frames are matched to ``m``: its identifier, or its J1939 PGN and sender."""
+    if m.j1939_source is None:
+        return f"0x{m.frame_id:03X}"
+    pgn = j1939.pgn_of(m.frame_id)
+    sender = "any sender" if m.j1939_source == j1939.ANY_SOURCE else f"from 0x{m.j1939_source:02X}"
+    return f"PGN {pgn} (0x{pgn:04X}, {sender})"

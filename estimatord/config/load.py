@@ -64,7 +64,7 @@ def build_config(ctx: LoadContext, raw: Any, path: Path | None) -> Config:
     inputs = build_inputs(ctx, ctx.section(raw, "inputs", required=True), db_ok)
     outputs = build_outputs(ctx, ctx.section(raw, "outputs"), db_ok)
     used = dict.fromkeys([m.message for m in inputs.values()] + [o.message for o in outputs.values()])
-    messages = build_messages(ctx, msg_overrides, list(used), db_ok)
+    messages = build_messages(ctx, msg_overrides, list(used), db_ok, [o.message for o in outputs.values()])
     if ctx.errors:
         raise ConfigError(ctx.errors)
     assert all(v is not None for v in settings.values())

@@ -26,9 +26,9 @@ _ALLOWED: Final = ["cycle_time_ms", "timeout_factor", "timeout_ms", "counter", "
 
 
 def build_messages(
-    ctx: LoadContext, raw: Mapping[str, Any], used: Sequence[str], db_ok: bool
+    ctx: LoadContext, raw: Mapping[str, Any], used: Sequence[str], db_ok: bool, sent: Sequence[str] = ()
 ) -> dict[str, MessageSpec]:
-    """Specs of the ``used`` messages; ``raw`` overrides what the DBC says about them."""
+    """Specs of the ``used`` messages (``sent``: those estimatord sends); ``raw`` overrides the DBC's word."""
     for name, spec in raw.items():
         key = f"messages.{name}"
         if not isinstance(spec, Mapping):
@@ -50,14 +50,16 @@ def build_messages(
             continue
         if name in outputs:
             spec = {**_default_output_protection(msg), **spec}
-        built = _build_message(ctx, msg, spec, f"messages.{name}")
+        built = _build_message(ctx, msg, spec, f"messages.{name}", name in sent)
         if built is not None:
             out[name] = built
-    _check_pgn_clashes(ctx, [m for m in out.values() if m.name not in outputs])
+    _check_pgn_clashes(ctx, [m for m in out.values() if m.name not in sent])
     return out
 
 
-def _build_message(ctx: LoadContext, msg: Message, spec: Mapping[str, Any], key: str) -> MessageSpec | None:
+def _build_message(
+    ctx: LoadContext, msg: Message, spec: Mapping[str, Any], key: str, sent: bool
+) -> MessageSpec | None:
     cycle: Any = spec.get("cycle_time_ms", msg.cycle_time or None)
     if cycle is None:
         ctx.err(f"{key}.cycle_time_ms", f"{msg.name} has no GenMsgCycleTime in the DBC; set its cycle time")
@@ -78,7 +80,7 @@ def _build_message(ctx: LoadContext, msg: Message, spec: Mapping[str, Any], key:
     if counter is MISSING or checksum is MISSING or source is MISSING:
         return None
     frame_id = msg.frame_id
-    if source is not None and source != j1939.ANY_SOURCE and msg.name in set(OUTPUT_MESSAGES.values()):
+    if source is not None and source != j1939.ANY_SOURCE and sent:
         frame_id = j1939.with_source(frame_id, source)  # estimatord's own group, from its own address
     return MessageSpec(
         name=msg.name,

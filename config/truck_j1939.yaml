@@ -1,0 +1,1 @@
+../estimatord/data/truck_j1939.yaml

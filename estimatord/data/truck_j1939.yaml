@@ -1,0 +1,97 @@
+# estimatord configuration: the J1939 reference tractor-trailer.
+#
+# A 4x2 tractor with a three-axle semi-trailer, 15 t empty to 44 t full, a 13 l engine (2500 Nm reference
+# torque), a 12-speed automated manual gearbox, an engine brake and a driveline retarder. Its frames are SAE
+# J1939-71 parameter groups (builtin:j1939_truck.dbc, also at dbc/j1939_truck.dbc in the source tree);
+# estimatord matches each by its PGN whatever the priority and, unless `source_address` is given under
+# `messages`, whatever the sender. Units as in config/reference.yaml: SI = DBC_value * scale + offset.
+
+name: reference tractor-trailer (J1939, 12-speed AMT)
+
+bus:
+  interface: socketcan
+  channel: can0
+  bitrate: 500000            # J1939-14; J1939-11 networks run at 250000
+  fd: false
+
+dbc:
+  - builtin:j1939_truck.dbc
+  - builtin:estimatord_outputs_j1939.dbc
+
+inputs:
+  v_mps: {message: CCVS1, signal: WheelBasedVehicleSpeed, scale: 0.2777777777777778}   # km/h -> m/s
+  # SPN 513 is a percent of the engine reference torque (EC1 SPN 544, 2500 Nm on this engine): Nm = % x 25.
+  engine_torque_nm: {message: EEC1, signal: ActualEngPercentTorque, scale: 25.0}
+  engine_speed_rpm: {message: EEC1, signal: EngSpeed}
+  turbine_speed_rpm: {message: ETC1, signal: TransInputShaftSpeed}
+  gear: {message: ETC2, signal: TransCurrentGear}     # -1 reverse, 0 neutral, 1..12 forward
+  shift_active: {message: ETC1, signal: TransShiftInProcess, map: {0: 0, 1: 1}}   # 2 error, 3 n/a: invalid
+  # An automated manual gearbox has no converter: its clutch closed is the "lock-up" of the model.
+  lockup_engaged: {message: ETC1, signal: TransDrivelineEngaged, map: {0: 0, 1: 1}}
+  brake_switch: {message: CCVS1, signal: BrakeSwitch, map: {0: 0, 1: 1}}
+  ax_mps2: {message: VDC2, signal: LongitudinalAcceleration}
+  ay_mps2: {message: VDC2, signal: LateralAcceleration}
+  yaw_rate_rps: {message: VDC2, signal: YawRate}
+  abs_active: {message: EBC1, signal: AntiLockBrakingActive, map: {0: 0, 1: 1}}
+  esc_active: {message: EBC1, signal: ASRBrakeCtrlActive, map: {0: 0, 1: 1}}
+
+messages:
+  ESTD_MassJ1939:
+    counter: {signal: ESTD_MassJ1939_Counter}
+    checksum: {signal: ESTD_MassJ1939_CRC, scheme: e2e-profile5, data_id: 0xFF10}
+  ESTD_GradientJ1939:
+    counter: {signal: ESTD_GradientJ1939_Counter}
+    checksum: {signal: ESTD_GradientJ1939_CRC, scheme: e2e-profile5, data_id: 0xFF11}
+  ESTD_StatusJ1939:
+    counter: {signal: ESTD_StatusJ1939_Counter}
+    checksum: {signal: ESTD_StatusJ1939_CRC, scheme: e2e-profile5, data_id: 0xFF12}
+
+vehicle:
+  mass_kg: 30000.0
+  mass_min_kg: 12000.0
+  mass_max_kg: 50000.0
+  drag_coefficient: 0.60
+  frontal_area_m2: 10.0
+  air_density_kg_m3: 1.2
+  rolling_resistance: 0.0055        # C_mu, low-rolling-resistance truck tyres
+  viscous_loss_n_s_m: 0.0
+  wheel_radius_m: 0.507             # dynamic rolling radius, 315/80 R22.5
+  # 12-speed direct-drive AMT (ZF TraXon 12TX class)
+  gear_ratios: [16.69, 12.92, 9.93, 7.69, 5.90, 4.57, 3.66, 2.83, 2.17, 1.68, 1.29, 1.00]
+  reverse_ratio: 15.54
+  final_drive_ratio: 2.53
+  driveline_efficiency: 0.95
+  brake_gain_n_per_bar: 30000.0     # unused: a J1939 truck reports no brake pressure; braking pauses
+  # m_eq = (eta*(J_engine + J_gearbox_input)*(gear*final)^2 + J_wheels)/r^2 with J_engine + J_input = 4.0
+  # kg m^2, J_wheels = 180 kg m^2 (the ten wheels of tractor and trailer), eta = 0.95, r = 0.507 m.
+  gear_equivalent_mass_kg: [27050.0, 16280.0, 9710.0, 5890.0, 3510.0, 2160.0, 1430.0, 900.0, 590.0, 410.0,
+                            310.0, 250.0]
+  pitch_rad_per_mps2: 0.0015
+  torque_accuracy_pct: 3.0          # J1939 percent torque: 1 % (25 Nm) resolution, engine map accuracy
+  torque_offset_nm: 25.0
+  brake_gain_accuracy_pct: 15.0
+  accel_bias_mps2: 0.05
+  speed_scale_accuracy_pct: 0.5
+  pitch_accuracy_rad_per_mps2: 0.0005
+
+estimator:
+  method: pea-series
+  rate_hz: 100.0
+
+supervisor: {}
+
+output: {}
+
+outputs:
+  mass: {message: ESTD_MassJ1939, enabled: true}
+  gradient: {message: ESTD_GradientJ1939, enabled: true}
+  status: {message: ESTD_StatusJ1939, enabled: true}
+
+state:
+  path: ${STATE_DIRECTORY:-~/.local/state/estimatord}/state.json
+  save_interval_s: 60.0
+
+logging:
+  format: auto
+  level: INFO
+  summary_interval_s: 60.0

@@ -129,6 +129,7 @@ def test_output_frames_match_vocabulary() -> None:
         ("dbc/j1939_truck.dbc", "j1939_truck.dbc"),
         ("dbc/estimatord_outputs_j1939.dbc", "estimatord_outputs_j1939.dbc"),
         ("config/reference.yaml", "reference.yaml"),
+        ("config/truck_j1939.yaml", "truck_j1939.yaml"),
     ],
 )
 def test_single_source_of_truth(link: str, target: str) -> None:

@@ -108,6 +108,8 @@ class Broadcaster:
                 )
             if role == "status":
                 return self._pack_status(est, health, now, probe)
+            if role == "cvw":
+                return self.packer.pack("cvw", {"value": est.mass_kg, "status": int(est.mass_status)}, now)
         except Exception as exc:  # never let a packing bug stop the loop; never send a half-built frame
             self._on_fault(f"pack_{role}", error=repr(exc))
         return None

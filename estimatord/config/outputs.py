@@ -8,7 +8,7 @@ from typing import Any
 from estimatord.config.coerce import MISSING
 from estimatord.config.context import LoadContext
 from estimatord.config.schema import OUTPUT_CYCLE_MS, OutputFrame
-from estimatord.io.dbc import OUTPUT_FRAMES, OUTPUT_MESSAGES, Message
+from estimatord.io.dbc import OPTIONAL_OUTPUTS, OUTPUT_FRAMES, OUTPUT_MESSAGES, Message
 
 
 def build_outputs(ctx: LoadContext, raw: Mapping[str, Any], db_ok: bool) -> dict[str, OutputFrame]:
@@ -21,7 +21,7 @@ def build_outputs(ctx: LoadContext, raw: Mapping[str, Any], db_ok: bool) -> dict
             ctx.err(key, "must be a mapping")
             continue
         ctx.check_keys(spec, ["message", "enabled", "cycle_time_ms", "signals"], key)
-        enabled = ctx.coerce(spec.get("enabled", True), bool, f"{key}.enabled")
+        enabled = ctx.coerce(spec.get("enabled", role not in OPTIONAL_OUTPUTS), bool, f"{key}.enabled")
         if enabled is not True or not db_ok:
             continue
         frame = _build_frame(ctx, role, spec, key)

@@ -86,6 +86,9 @@ outputs:
   mass: {message: ESTD_MassJ1939, enabled: true}
   gradient: {message: ESTD_GradientJ1939, enabled: true}
   status: {message: ESTD_StatusJ1939, enabled: true}
+  # J1939 Combination Vehicle Weight (PGN 65136): the mass as gross combination weight, only while VALID or
+  # HELD (the group has no status field); off unless enabled.
+  cvw: {message: CVW, enabled: true}
 
 state:
   path: ${STATE_DIRECTORY:-~/.local/state/estimatord}/state.json

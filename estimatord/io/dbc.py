@@ -36,13 +36,19 @@ OUTPUT_FRAMES: Final[dict[str, dict[str, str]]] = {
         "tick_fault": "HealthTickFault",
         "overrun_count": "OverrunCount",
     },
+    # J1939's Combination Vehicle Weight group (builtin:estimatord_outputs_j1939.dbc): the estimated mass as
+    # the gross combination weight; the tractor's own share (powered vehicle weight) is not estimated.
+    "cvw": {"gross": "GrossCombinationVehicleWeight", "powered": "PoweredVehicleWeight"},
 }
 OUTPUT_MESSAGES: Final[dict[str, str]] = {
     # output frame -> default message name in builtin:estimatord_outputs.dbc
     "mass": "ESTD_Mass",
     "gradient": "ESTD_Gradient",
     "status": "ESTD_Status",
+    "cvw": "CVW",
 }
+#: Output frames that are off unless the configuration enables them (the others are on unless disabled).
+OPTIONAL_OUTPUTS: Final[frozenset[str]] = frozenset({"cvw"})
 
 # Value-table entries whose name means "no value": the raw value is a marker, not a measurement.
 _NOT_AVAILABLE_RE: Final = re.compile(

@@ -300,6 +300,27 @@ class OutputPacker:
     ) -> can.Message | None:
         return self._estimate("gradient", float(gradient_pct), float(std_pct), status, {}, t)
 
+    def pack_cvw(self, mass_kg: float, status: int, *, t: float) -> can.Message | None:
+        """J1939 CVW: the mass as gross combination weight while it is trusted, else "not available".
+
+        The group has no status of its own, so only a VALID or HELD mass goes out as a weight: a receiver
+        (a gearbox, a brake controller, a weighing report) would act on whatever number it finds.
+        """
+        tx = self._tx.get("cvw")
+        if tx is None:
+            return None
+        sig = self._signals["cvw"]
+        try:
+            trusted = EstimateStatus(int(status)) in (EstimateStatus.VALID, EstimateStatus.HELD)
+        except (ValueError, OverflowError):
+            trusted = False
+        raw = {sig["powered"]: tx.not_available(sig["powered"])}
+        gross = tx.raw_exact(sig["gross"], float(mass_kg)) if trusted else None
+        if trusted and gross is None:
+            self._mark("cvw.gross_out_of_range", value=f"{float(mass_kg):.6g}", signal=sig["gross"])
+        raw[sig["gross"]] = gross if gross is not None else tx.not_available(sig["gross"])
+        return tx.encode(raw, t)
+
     def pack_status(
         self,
         reasons: int,
@@ -354,4 +375,6 @@ class OutputPacker:
         if role == "status":
             kw = {k: values[k] for k in OUTPUT_FRAMES["status"] if k in values and k not in ("cond_log10",)}
             return self.pack_status(cond=values.get("cond", math.nan), t=t, **kw)
+        if role == "cvw":
+            return self.pack_cvw(values["value"], values["status"], t=t)
         raise KeyError(f"unknown output frame {role!r}; one of {', '.join(OUTPUT_FRAMES)}")

@@ -20,6 +20,9 @@ from estimatord.io import dbc
 from estimatord.io.dbc import Message, Signal, suggest
 
 
+_LISTED_REJECTED = 20  # a warning names at most this many messages (a mapping onto any names its own)
+
+
 class LoadContext:
     """Collects errors and warnings instead of stopping at the first; holds the DBC messages loaded so far."""
 
@@ -29,6 +32,8 @@ class LoadContext:
         self.errors: list[str] = []
         self.warnings: list[str] = []
         self.db = cantools.database.can.Database(strict=False)
+        self.strict_rejected: dict[str, str] = {}  # message -> why cantools' strict parse refuses it
+        self.renamed: dict[str, str] = {}  # a DBC name the parser could not read -> its name in ``db``
 
     def err(self, key: str, problem: str) -> None:
         self.errors.append(f"{self.source}: {key}: {problem}")
@@ -100,14 +105,14 @@ class LoadContext:
         return resolve_path(text, self.base_dir)
 
     def find_message(self, name: Any, key: str) -> Message | None:
-        found = dbc.lookup_message(self.db, name)
+        found = dbc.lookup_message(self.db, self.renamed.get(name, name) if isinstance(name, str) else name)
         if isinstance(found, str):
             self.err(key, found)
             return None
         return found
 
     def find_signal(self, msg: Message, name: Any, key: str) -> Signal | None:
-        found = dbc.lookup_signal(self.db, msg, name)
+        found = dbc.lookup_signal(self.db, msg, self.renamed.get(name, name) if isinstance(name, str) else name)
         if isinstance(found, str):
             self.err(key, found)
             return None
@@ -130,12 +135,31 @@ class LoadContext:
             p = self.expand_path(item, key)
             if p is None:
                 continue
-            single = dbc.read_dbc(p)
-            if isinstance(single, str):
-                self.err(key, single)
+            loaded = dbc.read_dbc(p)
+            if isinstance(loaded, str):
+                self.err(key, loaded)
                 continue
-            for clash in dbc.frame_id_clashes(p, single, seen_ids):
+            for clash in dbc.frame_id_clashes(p, loaded.database, seen_ids):
                 self.err(key, clash)
-            self.db.add_dbc_file(str(p))
+            self._note_leniency(key, loaded)
+            self.db.add_dbc_string(loaded.text)  # the text as checked (and repaired), not the file again
             paths.append(p)
         return paths
+
+    def _note_leniency(self, key: str, loaded: dbc.DbcFile) -> None:
+        """A warning for each repair and for the messages only the lenient parse takes; remembered for inputs."""
+        name = loaded.path.name
+        for repair in loaded.repairs:
+            self.warn(key, f"{name}: cantools refuses the file as written; repaired in memory: {repair}")
+        self.renamed.update(loaded.renamed)
+        if not loaded.rejected:
+            return
+        self.strict_rejected.update(loaded.rejected)
+        listed = [f"{m} ({why.rstrip('.')})" for m, why in list(loaded.rejected.items())[:_LISTED_REJECTED]]
+        more = len(loaded.rejected) - len(listed)
+        self.warn(
+            key,
+            f"{name}: cantools' strict parser rejects {len(loaded.rejected)} message(s), loaded leniently; "
+            f"an input on them needs allow_overlap: true: {'; '.join(listed)}"
+            + (f"; and {more} more" if more > 0 else ""),
+        )

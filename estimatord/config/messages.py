@@ -42,9 +42,10 @@ def build_messages(
         return {}
     out: dict[str, MessageSpec] = {}
     outputs = set(OUTPUT_MESSAGES.values())
+    original = {new: old for old, new in ctx.renamed.items()}  # a repaired name may be configured as written
     for name in used:
         msg = ctx.db.get_message_by_name(name)
-        spec = raw.get(name) or {}
+        spec = raw.get(name) or raw.get(original.get(name, name)) or {}
         if not isinstance(spec, Mapping):
             continue
         if name in outputs:

@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import difflib
 import re
+from dataclasses import dataclass, field
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Final
 
 import cantools
 
+from estimatord.io.dbc_repair import repair_dbc_text
 from estimatord.vocab.excerpt import EXCERPT_CHARS, excerpt
 
 Database = cantools.database.can.Database
@@ -78,17 +80,81 @@ def signal_range(signal: Signal) -> tuple[float, float] | None:
     return float(lo), float(hi)
 
 
-def read_dbc(path: Path) -> Database | str:
-    """One DBC file as a database, or the sentence saying why it cannot be one."""
+DBC_ENCODING: Final = "cp1252"  # cantools' default for DBC files (CANdb++ writes Windows-1252)
+
+
+@dataclass
+class DbcFile:
+    """One DBC file as loaded: its database, the text it was parsed from, and what it took.
+
+    ``outcome``: "strict" (cantools' strict parse), "lenient" (only the lenient parse: ``rejected`` names the
+    messages the strict one refuses, and why) or "repaired" (the text needed ``repairs`` first; ``renamed``:
+    original name -> the name in the database).
+    """
+
+    path: Path
+    database: Database
+    text: str
+    outcome: str
+    rejected: dict[str, str] = field(default_factory=dict)
+    repairs: list[str] = field(default_factory=list)
+    renamed: dict[str, str] = field(default_factory=dict)
+
+
+def _parse(text: str, strict: bool) -> Database:
+    single = cantools.database.load_string(text, database_format="dbc", strict=strict)
+    if not isinstance(single, Database):
+        raise TypeError("not a CAN database")
+    return single
+
+
+def strict_rejections(db: Database) -> dict[str, str]:
+    """Message -> why cantools' strict checks (overlapping signals, a signal outside the frame) refuse it."""
+    rejected: dict[str, str] = {}
+    for msg in db.messages:
+        try:
+            msg.refresh(strict=True)
+        except Exception as exc:  # cantools raises its own Error; the sentence is what matters
+            rejected[msg.name] = str(exc)
+        finally:
+            msg.refresh(strict=False)
+    return rejected
+
+
+def read_dbc(path: Path) -> DbcFile | str:
+    """One DBC file as a database (strictly, leniently or repaired), or the sentence saying why not."""
     if not path.is_file():
         return f"DBC file not found: {path}"
     try:
-        single = cantools.database.load_file(str(path), database_format="dbc", strict=False)
-    except Exception as exc:  # cantools raises many kinds; the message is what matters
+        text = path.read_bytes().decode(DBC_ENCODING)
+    except (OSError, UnicodeDecodeError) as exc:
         return f"cannot load DBC {path}: {exc}"
-    if not isinstance(single, Database):
-        return f"{path} is not a CAN database"
-    return single
+    return parse_dbc_text(path, text)
+
+
+def parse_dbc_text(path: Path, text: str) -> DbcFile | str:
+    """See :func:`read_dbc`; ``path`` names the file in the sentences."""
+    try:
+        return DbcFile(path, _parse(text, strict=True), text, "strict")
+    except Exception as exc:  # cantools raises many kinds; the message is what matters
+        first_problem = exc
+    try:
+        db = _parse(text, strict=False)
+        return DbcFile(path, db, text, "lenient", rejected=strict_rejections(db))
+    except Exception:  # refused even leniently: try the repairs
+        pass
+    fixed = repair_dbc_text(text)
+    if not fixed.repairs:
+        return f"cannot load DBC {path}: {first_problem}"
+    for strict in (True, False):
+        try:
+            db = _parse(fixed.text, strict=strict)
+        except Exception as exc:
+            last_problem = exc
+            continue
+        rejected = {} if strict else strict_rejections(db)
+        return DbcFile(path, db, fixed.text, "repaired", rejected, fixed.repairs, fixed.renamed)
+    return f"cannot load DBC {path}: {last_problem} (even after: {'; '.join(fixed.repairs)})"
 
 
 def frame_id_clashes(path: Path, single: Database, seen_ids: dict[int, str]) -> list[str]:

@@ -19,7 +19,6 @@ from estimatord.config.yaml_load import expand_env, resolve_path
 from estimatord.io import dbc
 from estimatord.io.dbc import Message, Signal, suggest
 
-
 _LISTED_REJECTED = 20  # a warning names at most this many messages (a mapping onto any names its own)
 
 
@@ -104,15 +103,19 @@ class LoadContext:
             return None
         return resolve_path(text, self.base_dir)
 
+    def _as_loaded(self, name: Any) -> Any:
+        """A name as the database has it (a repaired name may be given as the DBC writes it)."""
+        return self.renamed.get(name, name) if isinstance(name, str) else name
+
     def find_message(self, name: Any, key: str) -> Message | None:
-        found = dbc.lookup_message(self.db, self.renamed.get(name, name) if isinstance(name, str) else name)
+        found = dbc.lookup_message(self.db, self._as_loaded(name))
         if isinstance(found, str):
             self.err(key, found)
             return None
         return found
 
     def find_signal(self, msg: Message, name: Any, key: str) -> Signal | None:
-        found = dbc.lookup_signal(self.db, msg, self.renamed.get(name, name) if isinstance(name, str) else name)
+        found = dbc.lookup_signal(self.db, msg, self._as_loaded(name))
         if isinstance(found, str):
             self.err(key, found)
             return None
@@ -147,7 +150,7 @@ class LoadContext:
         return paths
 
     def _note_leniency(self, key: str, loaded: dbc.DbcFile) -> None:
-        """A warning for each repair and for the messages only the lenient parse takes; remembered for inputs."""
+        """A warning per repair and for the messages only the lenient parse takes; remembered for inputs."""
         name = loaded.path.name
         for repair in loaded.repairs:
             self.warn(key, f"{name}: cantools refuses the file as written; repaired in memory: {repair}")

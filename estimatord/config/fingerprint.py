@@ -12,9 +12,18 @@ import hashlib
 import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Final
 
 from estimatord.config.schema import InputMapping
 from estimatord.vocab.vehicle import ACCURACY_FIELDS, VehicleParams
+
+# Input keys added after fingerprints were first persisted: left out at their default, so that a
+# configuration that does not use them keeps its fingerprint (and its learned mass).
+_LATER_KEYS: Final[dict[str, object]] = {"sign": None, "low": None, "fine": None, "allow_overlap": False}
+
+
+def _described(m: InputMapping) -> dict[str, object]:
+    return {k: v for k, v in dataclasses.asdict(m).items() if k not in _LATER_KEYS or v != _LATER_KEYS[k]}
 
 
 def fingerprint(vehicle: VehicleParams, inputs: Mapping[str, InputMapping], dbc_paths: Sequence[Path]) -> str:
@@ -22,7 +31,7 @@ def fingerprint(vehicle: VehicleParams, inputs: Mapping[str, InputMapping], dbc_
     # The input accuracies are trust, not vehicle: a calibration that changes them keeps the learned mass.
     described = {k: v for k, v in dataclasses.asdict(vehicle).items() if k not in ACCURACY_FIELDS}
     h.update(json.dumps(described, sort_keys=True, default=list).encode())
-    mapping = {k: dataclasses.asdict(v) for k, v in sorted(inputs.items())}
+    mapping = {k: _described(v) for k, v in sorted(inputs.items())}
     h.update(json.dumps(mapping, sort_keys=True, default=str).encode())
     for p in dbc_paths:
         h.update(hashlib.sha256(p.read_bytes()).digest())

@@ -9,6 +9,7 @@ from typing import Any
 
 from estimatord.config.coerce import MISSING
 from estimatord.config.context import LoadContext
+from estimatord.config.input_parts import build_low, build_sign, check_overlap, resolve_parts
 from estimatord.config.schema import InputMapping, QualityCheck
 from estimatord.io.dbc import not_available_raws, suggest
 from estimatord.vocab.types import INPUT_INDEX, INPUT_NAMES
@@ -51,6 +52,8 @@ def _coerce_fields(ctx: LoadContext, spec: Mapping[str, Any], key: str) -> dict[
         "min": ctx.coerce(spec.get("min"), float | None, f"{key}.min"),
         "max": ctx.coerce(spec.get("max"), float | None, f"{key}.max"),
         "not_available": ctx.coerce(spec.get("not_available", []), tuple[int, ...], f"{key}.not_available"),
+        "fine": ctx.coerce(spec.get("fine"), str | None, f"{key}.fine"),
+        "allow_overlap": ctx.coerce(spec.get("allow_overlap", False), bool, f"{key}.allow_overlap"),
     }
     if f["scale"] is not MISSING and f["scale"] == 0:
         ctx.err(f"{key}.scale", "must not be zero")
@@ -59,6 +62,8 @@ def _coerce_fields(ctx: LoadContext, spec: Mapping[str, Any], key: str) -> dict[
         ctx.err(key, f"min ({lo}) must be below max ({hi})")
     f["map"] = build_enum_map(ctx, spec.get("map"), f"{key}.map")
     f["quality"] = build_quality(ctx, spec.get("quality"), f"{key}.quality")
+    f["sign"] = build_sign(ctx, spec.get("sign"), f"{key}.sign")
+    f["low"] = build_low(ctx, spec.get("low"), f"{key}.low")
     return f
 
 
@@ -79,6 +84,11 @@ def _resolve(
         return None
     if any(v is MISSING for v in f.values()):
         return None
+    if not check_overlap(ctx, msg, sig, f["allow_overlap"], key):
+        return None
+    parts = resolve_parts(ctx, msg, sig, f, key)
+    if parts is None:
+        return None
     na = f["not_available"] or not_available_raws(sig)
     return InputMapping(
         name=name,
@@ -92,6 +102,8 @@ def _resolve(
         not_available=tuple(na),
         min=f["min"],
         max=f["max"],
+        allow_overlap=f["allow_overlap"],
+        **parts,
     )
 
 

@@ -69,6 +69,22 @@ class QualityCheck:
 
 
 @dataclass(frozen=True)
+class SignSource:
+    """The sign of the value in a separate signal of the same message (VW: ESP_Gierrate + ESP_VZ_Gierrate)."""
+
+    signal: str
+    negative: tuple[int, ...]  # raw values of ``signal`` that make the value negative
+
+
+@dataclass(frozen=True)
+class LowBits:
+    """A value split over two signals: the mapped signal holds the high bits, ``signal`` the low ``bits``."""
+
+    signal: str
+    bits: int
+
+
+@dataclass(frozen=True)
 class InputMapping:
     """How one estimator input is read: ``SI = (DBC physical) · scale + offset`` (or via ``map``).
 
@@ -76,7 +92,10 @@ class InputMapping:
     raw values it does not list give NaN. ``invert`` turns a 0/1 flag around (after ``map``).
     ``not_available`` are raw values that mean "no value" (default: the value-table entries named like
     "NotAvailable"/"SNA"/"Init"/"Invalid"/"Fault" in the DBC). ``min``/``max`` bound the SI value, in addition
-    to the DBC's own physical range (when the DBC gives one).
+    to the DBC's own physical range (when the DBC gives one). ``sign`` takes the sign from another signal,
+    ``low`` joins the raw bits of two signals, ``fine`` adds a fine-resolution signal (Toyota STEER_FRACTION);
+    a multiplexed signal is read from the frames whose multiplexer value the DBC gives it. ``allow_overlap``
+    accepts a signal of a message that cantools' strict parser rejects (overlapping signals).
     """
 
     name: str
@@ -90,6 +109,10 @@ class InputMapping:
     not_available: tuple[int, ...] = ()
     min: float | None = None
     max: float | None = None
+    sign: SignSource | None = None
+    low: LowBits | None = None
+    fine: str | None = None
+    allow_overlap: bool = False
 
     @property
     def index(self) -> int:

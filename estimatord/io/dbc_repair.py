@@ -59,7 +59,7 @@ def split_statements(text: str) -> list[str]:
 
 
 def _outside_strings(statement: str, old: str, new: str) -> str:
-    """``statement`` with the whole word ``old`` replaced by ``new`` where it is not inside a quoted string."""
+    """``statement`` with the whole word ``old`` replaced by ``new`` outside its quoted strings."""
     word = re.compile(rf"(?<![\w.]){re.escape(old)}(?!\w)")
     parts: list[str] = []
     pos = 0
@@ -103,8 +103,8 @@ def _repaired_ids(messages: list[tuple[int, str]], out: Repaired) -> dict[int, i
         if frame_id > 0x1FFFFFFF:
             new_ids[frame_id] = None
             out.repairs.append(
-                f"message {name}: frame ID 0x{frame_id:X} has {frame_id.bit_length()} bits, more than any CAN "
-                "frame (29); left out"
+                f"message {name}: frame ID 0x{frame_id:X} has {frame_id.bit_length()} bits, more than any "
+                "CAN frame (29); left out"
             )
         elif frame_id | EXTENDED_FLAG not in written:  # else a repair would make a clash: the refusal stands
             new_ids[frame_id] = frame_id | EXTENDED_FLAG
@@ -150,6 +150,6 @@ def _rename_digit_names(statements: list[str], names: set[str], out: Repaired) -
             new = f"_{new}"
         names.add(new)
         out.renamed[name] = new
-        out.repairs.append(f"name {name} begins with a digit; read as {new} (either name works in the config)")
+        out.repairs.append(f"name {name} begins with a digit; read as {new} (the config may use either)")
         statements = [_outside_strings(st, name, new) for st in statements]
     return statements

@@ -44,6 +44,17 @@ class _SignalReader:
     offset: float
     si_min: float
     si_max: float
+    mux_signal: str | None = None  # a multiplexed signal: read only from frames with these values
+    mux_ids: frozenset[int] = frozenset()
+    sign_signal: str | None = None
+    sign_negative: frozenset[int] = frozenset()
+    low_signal: str | None = None  # the low bits: raw = high << low_bits | low, x low's DBC scale, offset
+    low_bits: int = 0
+    low_scale: float = 1.0
+    low_offset: float = 0.0
+    fine_signal: str | None = None  # added in physical units (its own DBC scale and offset)
+    fine_scale: float = 1.0
+    fine_offset: float = 0.0
 
 
 def _range_tolerance(lo: float, hi: float, step: float) -> float:
@@ -51,8 +62,9 @@ def _range_tolerance(lo: float, hi: float, step: float) -> float:
     return max(abs(step) * 0.5, 1e-9 * max(abs(lo), abs(hi), 1.0))
 
 
-def _make_reader(m: InputMapping, sig: cantools.database.can.Signal) -> _SignalReader:
-    rng = signal_range(sig)
+def _make_reader(m: InputMapping, msg: cantools.database.can.Message) -> _SignalReader:
+    sig = msg.get_signal_by_name(m.signal)
+    rng = signal_range(sig) if m.low is None else None  # the parts' ranges say nothing of the whole
     if rng is not None:
         tol = _range_tolerance(rng[0], rng[1], float(sig.scale))
         rng = (rng[0] - tol, rng[1] + tol)
@@ -71,7 +83,25 @@ def _make_reader(m: InputMapping, sig: cantools.database.can.Signal) -> _SignalR
         offset=m.offset,
         si_min=-math.inf if m.min is None else m.min,
         si_max=math.inf if m.max is None else m.max,
+        mux_signal=sig.multiplexer_signal if sig.multiplexer_ids else None,
+        mux_ids=frozenset(sig.multiplexer_ids or ()),
+        **_companions(m, msg),
     )
+
+
+def _companions(m: InputMapping, msg: cantools.database.can.Message) -> dict[str, Any]:
+    """The reader fields of ``sign``, ``low`` and ``fine`` (see :class:`~estimatord.config.InputMapping`)."""
+    out: dict[str, Any] = {}
+    if m.sign is not None:
+        out.update(sign_signal=m.sign.signal, sign_negative=frozenset(m.sign.negative))
+    if m.low is not None:
+        low = msg.get_signal_by_name(m.low.signal)
+        out.update(low_signal=low.name, low_bits=m.low.bits, low_scale=float(low.scale))
+        out["low_offset"] = float(low.offset)
+    if m.fine is not None:
+        fine = msg.get_signal_by_name(m.fine)
+        out.update(fine_signal=fine.name, fine_scale=float(fine.scale), fine_offset=float(fine.offset))
+    return out
 
 
 class InputDecoder:
@@ -95,7 +125,7 @@ class InputDecoder:
         by_msg: dict[str, list[_SignalReader]] = {n: [] for n in names}
         for m in config.inputs.values():
             db_msg = config.database.get_message_by_name(m.message)
-            by_msg[m.message].append(_make_reader(m, db_msg.get_signal_by_name(m.signal)))
+            by_msg[m.message].append(_make_reader(m, db_msg))
             self._timeouts[m.index] = config.messages[m.message].timeout_s
         for name, readers in by_msg.items():
             self._readers[name] = tuple(readers)
@@ -126,7 +156,7 @@ class InputDecoder:
             values, stamps = self._values, self._stamps
             counters, mc = self.counters, st.counters
             for r in self._readers[st.spec.name]:
-                if r.signal not in raw:
+                if r.signal not in raw or (r.mux_signal and raw.get(r.mux_signal) not in r.mux_ids):
                     continue  # a multiplexed signal that this frame's multiplexer value does not carry
                 v, bad = self._convert(r, raw)
                 if bad is not None:
@@ -152,8 +182,8 @@ class InputDecoder:
                 return math.nan, "unmapped_value"
             v = float(mapped)
         else:
-            phys = x * r.dbc_scale + r.dbc_offset
-            if r.dbc_range is not None and not r.dbc_range[0] <= phys <= r.dbc_range[1]:
+            phys = InputDecoder._physical(r, raw, x)
+            if phys is None:
                 return math.nan, "out_of_range"
             v = phys * r.scale + r.offset
         if r.invert:
@@ -161,6 +191,22 @@ class InputDecoder:
         if not r.si_min <= v <= r.si_max or not math.isfinite(v):
             return math.nan, "out_of_range"
         return v, None
+
+    @staticmethod
+    def _physical(r: _SignalReader, raw: Mapping[str, Any], x: Any) -> float | None:
+        """The DBC physical value of the mapped signal with its companions; None outside the DBC's range."""
+        if r.low_signal is not None:
+            joined = (int(x) << r.low_bits) | (int(raw[r.low_signal]) & ((1 << r.low_bits) - 1))
+            phys = joined * r.low_scale + r.low_offset
+        else:
+            phys = x * r.dbc_scale + r.dbc_offset
+        if r.dbc_range is not None and not r.dbc_range[0] <= phys <= r.dbc_range[1]:
+            return None
+        if r.fine_signal is not None:
+            phys += raw[r.fine_signal] * r.fine_scale + r.fine_offset
+        if r.sign_signal is not None and int(raw[r.sign_signal]) in r.sign_negative:
+            phys = -phys
+        return float(phys)
 
     def snapshot(self, now_monotonic: float) -> tuple[np.ndarray, np.ndarray]:
         """(inputs, ages): latest valid inputs (NaN: invalid, stale, not mapped), ages in s (inf: never)."""

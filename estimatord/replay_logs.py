@@ -279,9 +279,11 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     from estimatord.config import ConfigError, load_config, report_config_error
 
     try:
-        load_config(args.config)  # validate once here, so a bad configuration is one message, not N
+        cfg = load_config(args.config)  # validate once here, so a bad configuration is one message, not N
     except ConfigError as exc:
         return report_config_error(exc, "estimatord replay", status=EXIT_USAGE, stream=err)
+    for warning in cfg.warnings:  # e.g. a DBC loaded only leniently or after repairs: said once, not per log
+        print(f"warning: {warning}", file=err)
     logs, unusable = _expand_logs(args.logs)
     if unusable:
         for problem in unusable:

@@ -59,7 +59,10 @@ def build_low(ctx: LoadContext, raw: Any, key: str) -> Any:
     bits = ctx.coerce(raw.get("bits", 0), int, f"{key}.bits")
     if bits is MISSING:
         return MISSING
-    return LowBits(signal=sig, bits=int(bits))
+    if "bits" in raw and bits < 1:
+        ctx.err(f"{key}.bits", f"must be 1..the length of {sig}, got {bits}")
+        return MISSING
+    return LowBits(signal=sig, bits=int(bits))  # 0: the low signal's length (known once it is found)
 
 
 def resolve_parts(

@@ -19,7 +19,7 @@ import cantools
 
 from estimatord.config import Config, MessageSpec
 from estimatord.io.e2e import Checksum
-from estimatord.io.message_layout import checksum_for
+from estimatord.io.message_layout import checksum_for, decoders
 
 MAX_BAD_COUNTER: Final = 5
 """Leaky counter-error limit (opendbc's MAX_BAD_COUNTER): at this many net errors frames are refused."""
@@ -56,6 +56,7 @@ class RxState:
 
     spec: MessageSpec
     db_msg: cantools.database.can.Message
+    decoders: tuple[cantools.database.can.Message, ...]  # see message_layout.decoders
     checksum: Checksum | None
     checksum_signal: str | None
     counter_signal: str | None
@@ -82,6 +83,7 @@ class FrameSupervisor:
             st = RxState(
                 spec=spec,
                 db_msg=db_msg,
+                decoders=decoders(db_msg),
                 checksum=checksum_for(spec, db_msg),
                 checksum_signal=spec.checksum.signal if spec.checksum else None,
                 counter_signal=counter_signal,
@@ -118,9 +120,10 @@ class FrameSupervisor:
             self._count(st, "bad_checksum")
             return None
         try:
-            raw: Any = st.db_msg.decode(
-                bytes(data), decode_choices=False, scaling=False, decode_containers=False
-            )
+            raw: Any = {}
+            payload = bytes(data)
+            for part in st.decoders:  # one, unless the DBC's signals overlap
+                raw.update(part.decode(payload, decode_choices=False, scaling=False, decode_containers=False))
         except Exception:  # cantools raises several kinds on odd payloads; a frame must never crash us
             self._count(st, "decode_error")
             return None

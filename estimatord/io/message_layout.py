@@ -1,10 +1,12 @@
-"""How a configured message sits in its payload: the raw integer range of a signal, the message's checksum.
+"""How a configured message sits in its payload: signal ranges, the message's checksum, how to decode it.
 
 Shared by the receiving side (:mod:`estimatord.io.frame_supervisor`) and the sending side
 (:mod:`estimatord.io.tx`).
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import cantools
 
@@ -26,3 +28,54 @@ def checksum_for(spec: MessageSpec, msg: cantools.database.can.Message) -> Check
     sig = msg.get_signal_by_name(spec.checksum.signal)
     byte_index = sig.start // 8
     return Checksum(spec.checksum.scheme, spec.checksum.data_ids, byte_index, spec.checksum.covers)
+
+
+Signal = cantools.database.can.Signal
+
+
+def _strict_message(msg: cantools.database.can.Message, signals: Sequence[Signal]) -> bool:
+    try:
+        cantools.database.can.Message(
+            frame_id=msg.frame_id,
+            name=msg.name,
+            length=msg.length,
+            signals=list(signals),
+            is_extended_frame=msg.is_extended_frame,
+            strict=True,
+        )
+    except Exception:  # cantools' Error for an overlap or a signal outside the frame
+        return False
+    return True
+
+
+def decoders(msg: cantools.database.can.Message) -> tuple[cantools.database.can.Message, ...]:
+    """Messages that together decode every decodable signal of ``msg``: ``msg`` itself if the strict checks
+    pass; else groups of signals that do not overlap (cantools cannot unpack overlapping signals at once).
+
+    A multiplexed signal goes with its multiplexer; a signal that does not fit the frame is in no group.
+    """
+    if _strict_message(msg, msg.signals):
+        return (msg,)
+    by_name = {s.name: s for s in msg.signals}
+    groups: list[list[Signal]] = []
+    for sig in sorted(msg.signals, key=lambda s: not s.is_multiplexer):  # multiplexers first
+        for group in groups:
+            if _strict_message(msg, [*group, sig]):
+                group.append(sig)
+                break
+        else:
+            mux = by_name.get(sig.multiplexer_signal or "") if sig.multiplexer_ids else None
+            seed = [mux, sig] if mux is not None and mux is not sig else [sig]
+            if _strict_message(msg, seed):
+                groups.append(seed)
+    return tuple(
+        cantools.database.can.Message(
+            frame_id=msg.frame_id,
+            name=msg.name,
+            length=msg.length,
+            signals=group,
+            is_extended_frame=msg.is_extended_frame,
+            strict=False,
+        )
+        for group in groups
+    )

@@ -267,3 +267,11 @@ def test_overlapping_signals_are_each_decoded_from_the_same_frame() -> None:
     assert raw["PLA_Bremsmoment"] == 300 and raw["PLA_Bremsverzoegerung"] == 300 & 0x7F
     esp = db.get_message_by_name("ESP_02")
     assert decoders(esp) == (esp,)  # a message the strict checks accept is decoded as it is
+
+
+def test_check_config_prints_the_lenient_load(capsys: pytest.CaptureFixture[str]) -> None:
+    from estimatord.cli import main
+
+    assert main(["check-config", str(VW_YAML)]) == 0
+    err = capsys.readouterr().err
+    assert "warning:" in err and "vw_mqb.dbc" in err and "PLA_01" in err

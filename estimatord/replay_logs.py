@@ -265,6 +265,20 @@ def _timed(frames: Any, last_t: list[float]) -> Any:
 # ---------------------------------------------------------------------------------------------------------
 
 
+def _check_config_once(path: str | None, err: TextIO) -> int | None:
+    """Validate the configuration once (a bad one is one message, not one per log) and print its warnings
+    (e.g. a DBC loaded only leniently or after repairs); the exit status if it is unusable."""
+    from estimatord.config import ConfigError, load_config, report_config_error
+
+    try:
+        cfg = load_config(path)
+    except ConfigError as exc:
+        return report_config_error(exc, "estimatord replay", status=EXIT_USAGE, stream=err)
+    for warning in cfg.warnings:
+        print(f"warning: {warning}", file=err)
+    return None
+
+
 def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | None = None) -> int:
     """The LOG mode of ``estimatord replay``. Returns the exit status."""
     out = sys.stdout if out is None else out
@@ -276,14 +290,9 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     if not args.out:
         print("estimatord replay: --out is required (the estimates CSV; a folder for several logs)", file=err)
         return EXIT_USAGE
-    from estimatord.config import ConfigError, load_config, report_config_error
-
-    try:
-        cfg = load_config(args.config)  # validate once here, so a bad configuration is one message, not N
-    except ConfigError as exc:
-        return report_config_error(exc, "estimatord replay", status=EXIT_USAGE, stream=err)
-    for warning in cfg.warnings:  # e.g. a DBC loaded only leniently or after repairs: said once, not per log
-        print(f"warning: {warning}", file=err)
+    config_problem = _check_config_once(args.config, err)
+    if config_problem is not None:
+        return config_problem
     logs, unusable = _expand_logs(args.logs)
     if unusable:
         for problem in unusable:

@@ -275,3 +275,31 @@ def test_check_config_prints_the_lenient_load(capsys: pytest.CaptureFixture[str]
     assert main(["check-config", str(VW_YAML)]) == 0
     err = capsys.readouterr().err
     assert "warning:" in err and "vw_mqb.dbc" in err and "PLA_01" in err
+
+
+def test_an_input_on_a_repaired_extended_message_reads_extended_frames(tmp_path: Path) -> None:
+    raw = _vw_raw()
+    raw["dbc"] = [str(DATA / "opendbc" / "gm_global_a_lowspeed.dbc"), "builtin:estimatord_outputs.dbc"]
+    raw["inputs"] = {
+        "v_mps": {"message": "DriverDoorStatus", "signal": "DriverDoorOpened"},  # any signal will do
+        "door_open": {"message": "DriverDoorStatus", "signal": "DriverDoorOpened"},
+    }
+    raw["messages"] = {"DriverDoorStatus": {"cycle_time_ms": 100}}
+    cfg = _load(tmp_path, raw)
+    assert any("DriverDoorStatus" in w and "extended" in w for w in cfg.warnings)
+    spec = cfg.messages["DriverDoorStatus"]
+    assert spec.is_extended and spec.frame_id == 274923520
+    dec = InputDecoder(cfg)
+    standard = can.Message(arbitration_id=274923520 & 0x7FF, data=b"\x01", is_extended_id=False)
+    assert not dec.decode(standard, 0.0)
+    assert dec.decode(can.Message(arbitration_id=274923520, data=b"\x01", is_extended_id=True), 0.0)
+    assert dec.snapshot(0.0)[0][INPUT_INDEX["door_open"]] == 1.0
+
+
+def test_the_new_keys_at_their_defaults_leave_the_fingerprint_alone(tmp_path: Path) -> None:
+    base = _load(tmp_path, _vw_raw())
+    raw = _vw_raw()
+    raw["inputs"]["ax_mps2"].update(allow_overlap=False)
+    assert _load(tmp_path, raw).fingerprint() == base.fingerprint()
+    raw["inputs"]["yaw_rate_rps"]["sign"]["negative"] = [0]
+    assert _load(tmp_path, raw).fingerprint() != base.fingerprint()

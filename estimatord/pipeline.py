@@ -109,13 +109,20 @@ class TickPipeline:
 
     def start_drive(self) -> None:
         """A new drive (a replay's next segment): nominal mass, a fresh decoder, nothing restored. The
-        decoder's counters carry on (they count the whole log)."""
+        decoder's counters, the whole and per message, carry on (they count the whole log); the absences
+        still open at the end of the segment are counted first."""
         from estimatord.io.rx import InputDecoder
 
+        self.decoder.close()
         counters = self.decoder.counters
+        per_message = self.decoder.message_counters
         self.decoder = InputDecoder(self.config)
         for kind, n in counters.items():
             self.decoder.counters[kind] += n
+        for name, kinds in per_message.items():
+            mine = self.decoder.message_counters[name]
+            for kind, n in kinds.items():
+                mine[kind] += n
         self.estimator.reset()
         self._reset_drive()
 

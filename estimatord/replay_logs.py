@@ -20,12 +20,16 @@ subfolders); one without any is refused (exit 2). Where the log's time jumps (fo
 ``--max-gap-s``, default 10 s, or backwards by more than one tick) a new segment starts from the nominal
 mass (:mod:`estimatord.replay_collector` says why); segments are listed on stdout and in the summary.
 
-Exit status: 0 when every file was read completely (segments included); 1 when a file was not: truncated or
-garbled, a timestamp that is not a finite number, an unreadable region, ASC lines python-can passed over
-that are not ASC lines, or no frames at all. The error names the file and position (line, or byte offset
-and frame); the estimates before it are written (atomically), except that a replay that read no frames
-leaves an existing output file as it was. Exit status 2: bad arguments or configuration, or a LOG that is
-not a readable file.
+Exit status: 0 when every file was read completely (segments included) and every mapped input message was
+decoded; 1 when a file was not: truncated or garbled, a timestamp that is not a finite number, an unreadable
+region, ASC lines python-can passed over that are not ASC lines, or no frames at all; 1 also when a mapped
+input message was never decoded (absent from the log, or every frame of it dropped) or had more than
+``--max-drop-pct`` (default 5 %) of its frames dropped: the error names the message, the reason and the inputs
+it disables (``--allow-missing`` makes that a warning, exit 0). A file's error names the file and position
+(line, or byte offset and frame); the estimates before it are written (atomically), except that a replay
+that read no frames leaves an existing output file as it was. The summary of each file lists the decoder's
+counts per message (:mod:`estimatord.message_diagnostics`), non-zero only, worst first. Exit status 2: bad
+arguments or configuration, or a LOG that is not a readable file.
 """
 
 from __future__ import annotations
@@ -45,6 +49,7 @@ from typing import TYPE_CHECKING, Any, Final, TextIO
 import numpy as np
 
 from estimatord.estimates_csv import write_estimates_csv
+from estimatord.message_diagnostics import DEFAULT_MAX_DROP_PCT, diagnose, inputs_by_message, message_problems
 from estimatord.progress import ProgressBar
 from estimatord.replay_collector import MAX_GAP_S
 from estimatord.replay_summary import FileResult, report_and_summary, segment_summary, summarise
@@ -82,6 +87,19 @@ def add_log_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="S",
         help=f"a forward time jump longer than S seconds ends a segment (default {MAX_GAP_S:g})",
+    )
+    p.add_argument(
+        "--max-drop-pct",
+        type=float,
+        default=DEFAULT_MAX_DROP_PCT,
+        metavar="PCT",
+        help="a mapped message with more than PCT %% of its frames dropped (checksum, length, counter) fails "
+        f"the replay, as one never decoded does (exit 1; default {DEFAULT_MAX_DROP_PCT:g})",
+    )
+    p.add_argument(
+        "--allow-missing",
+        action="store_true",
+        help="a mapped message never decoded or dropped too often is a warning, not a failure (exit 0)",
     )
     p.add_argument(
         "--progress",
@@ -144,9 +162,11 @@ def replay_file(
     on_progress: Callable[[int, float, float], None] | None = None,
     method: str | None = None,
     max_gap_s: float | None = None,
+    max_drop_pct: float = DEFAULT_MAX_DROP_PCT,
 ) -> FileResult:
     """Replay one log (in a worker process, or in-process for a single file). ``method`` overrides
-    ``estimator.method`` (``--estimator``), ``max_gap_s`` the time jump that starts a segment."""
+    ``estimator.method`` (``--estimator``), ``max_gap_s`` the time jump that starts a segment,
+    ``max_drop_pct`` the share of a message's frames that may be dropped (``--max-drop-pct``)."""
     from estimatord.config import load_config
     from estimatord.io.logs import LogReader
     from estimatord.pipeline import LIVE_FRAME_STAMP, TickPipeline
@@ -186,7 +206,10 @@ def replay_file(
     v = np.nan_to_num(res.inputs[:, 0], nan=0.0) if len(res.t_s) else np.empty(0)
     distance = np.cumsum(np.abs(v)) * pipe.dt
     summary: dict[str, Any] = {"file": log, "format": reader.format, "frames": res.frames}
+    pipe.decoder.close()  # the absences still open at the end count too
     summary.update(summarise(t_rel, res.rows, distance, pipe.dt, dict(pipe.decoder.counters)))
+    diagnoses = diagnose(pipe.decoder.message_counters, inputs_by_message(config))
+    summary["messages"] = {d.name: d.as_dict() for d in diagnoses}
     summary["t0_log_s"] = float(res.t_s[0]) if len(res.t_s) else None
     summary["segments"] = len(res.segments)
     summary["segment_list"] = segment_summary(res.segments, summary["t0_log_s"] or 0.0)
@@ -209,7 +232,10 @@ def replay_file(
     summary["wall_s"] = round(time.perf_counter() - wall0, 3)
     if on_progress is not None:
         on_progress(index, 1.0, summary["duration_s"])
-    return FileResult(log, csv_path, summary, error, plots, warnings)
+    problems = message_problems(diagnoses, max_drop_pct) if res.frames else []
+    if problems:
+        summary["input_problems"] = problems
+    return FileResult(log, csv_path, summary, error, plots, warnings, problems)
 
 
 def _replay_error(log: str, res: ReplayResult, reader: LogReader) -> str | None:
@@ -273,6 +299,10 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     if max_gap_s is not None and not (math.isfinite(max_gap_s) and max_gap_s > 0):
         print(f"estimatord replay: --max-gap-s must be a positive number, not {max_gap_s}", file=err)
         return EXIT_USAGE
+    max_drop_pct = float(getattr(args, "max_drop_pct", DEFAULT_MAX_DROP_PCT))
+    if not 0.0 <= max_drop_pct <= 100.0:
+        print(f"estimatord replay: --max-drop-pct must be 0..100, not {max_drop_pct}", file=err)
+        return EXIT_USAGE
     if not args.out:
         print("estimatord replay: --out is required (the estimates CSV; a folder for several logs)", file=err)
         return EXIT_USAGE
@@ -319,6 +349,7 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
                 on_progress=bar.update,
                 method=method,
                 max_gap_s=max_gap_s,
+                max_drop_pct=max_drop_pct,
             )
             bar.done += 1
     else:
@@ -327,7 +358,16 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
         with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker, initargs=(queue,)) as pool:
             futs: dict[Future[FileResult], int] = {
                 pool.submit(
-                    replay_file, i, str(p), config_path, csvs[i], report_dir, None, method, max_gap_s
+                    replay_file,
+                    i,
+                    str(p),
+                    config_path,
+                    csvs[i],
+                    report_dir,
+                    None,
+                    method,
+                    max_gap_s,
+                    max_drop_pct,
                 ): i
                 for i, p in enumerate(logs)
             }
@@ -343,7 +383,8 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     bar.finish()
     wall = time.perf_counter() - wall0
     final = [r for r in results if r is not None]
-    errors = report_and_summary(final, report_dir, wall, jobs, out, err)
+    allow_missing = bool(getattr(args, "allow_missing", False))
+    errors = report_and_summary(final, report_dir, wall, jobs, out, err, allow_missing=allow_missing)
     return EXIT_LOG_ERROR if errors else EXIT_OK
 
 

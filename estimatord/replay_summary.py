@@ -11,6 +11,7 @@ from typing import Any, Final, TextIO
 
 import numpy as np
 
+from estimatord.message_diagnostics import compact, from_summary
 from estimatord.replay_collector import Segment
 from estimatord.vocab.estimate import (
     E_COND,
@@ -37,6 +38,7 @@ class FileResult:
     error: str | None = None
     plots: dict[str, str] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    input_problems: list[str] = field(default_factory=list)  # mapped messages never decoded / dropped
 
 
 def summarise(
@@ -117,10 +119,17 @@ def describe_segment(seg: dict[str, Any]) -> str:
 
 
 def report_and_summary(
-    results: list[FileResult], report_dir: str | None, wall: float, jobs: int, out: TextIO, err: TextIO
+    results: list[FileResult],
+    report_dir: str | None,
+    wall: float,
+    jobs: int,
+    out: TextIO,
+    err: TextIO,
+    allow_missing: bool = False,
 ) -> int:
     """The summary on stdout (problems on stderr), summary.json and the report. Returns how many files
-    had errors."""
+    had errors: a file not read to the end, or (unless ``allow_missing``) a mapped input message never
+    decoded or dropped too often."""
     driven_s = sum(float(r.summary.get("duration_s", 0.0)) for r in results)
     overall = {
         "files": len(results),
@@ -130,6 +139,7 @@ def report_and_summary(
         "wall_s": round(wall, 3),
         "driven_h_per_wall_s": round(driven_s / 3600.0 / wall, 4) if wall > 0 else None,
         "errors": sum(1 for r in results if r.error),
+        "input_problems": sum(len(r.input_problems) for r in results),
     }
     for r in results:
         s = r.summary
@@ -152,8 +162,13 @@ def report_and_summary(
             if s["segments"] > len(listed):
                 more = s["segments"] - len(listed)
                 print(f"    ... and {more} more (summary.json lists the first)", file=out)
+        decoder = compact(from_summary(s.get("messages") or {}))
+        if decoder:
+            print(f"  decoder: {decoder}", file=out)
         for warning in r.warnings:
             print(f"warning: {warning}", file=err)
+        for problem in r.input_problems:
+            print(f"{'warning' if allow_missing else 'error'}: {r.path}: {problem}", file=err)
         if r.error:
             kept = "the estimates up to there were kept" if r.csv else "no estimates written"
             print(f"error: {r.error}; {kept}", file=err)
@@ -169,4 +184,4 @@ def report_and_summary(
         Path(report_dir, "summary.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n")
         path = write_report(Path(report_dir), overall, [(r.summary, r.plots) for r in results])
         print(f"report: {path}", file=out)
-    return sum(1 for r in results if r.error)
+    return sum(1 for r in results if r.error or (r.input_problems and not allow_missing))

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 
@@ -158,6 +158,37 @@ def _fmt(x: Any) -> str:
     return str(x)
 
 
+#: Columns of the per-message table: heading -> the kinds summed in it.
+_MESSAGE_COLUMNS: Final = (
+    ("bad checksum", ("bad_checksum",)),
+    ("counter faults", ("counter_stuck", "counter_jump", "counter_invalid")),
+    ("wrong length", ("wrong_dlc",)),
+    ("out of range", ("out_of_range",)),
+    ("not available", ("not_available", "quality", "unmapped_value")),
+    ("timeouts", ("timeout",)),
+)
+
+
+def _message_table(summary: dict[str, Any]) -> list[str]:
+    """The decoder's counts per input message (worst first) and the problems they make."""
+    from estimatord.message_diagnostics import from_summary
+
+    diagnoses = from_summary(summary.get("messages") or {})
+    if not diagnoses:
+        return []
+    heads = " | ".join(h for h, _ in _MESSAGE_COLUMNS)
+    rule = "|---" * (4 + len(_MESSAGE_COLUMNS)) + "|"
+    lines = ["", f"| message | frames | accepted | {heads} | inputs |", rule]
+    for d in diagnoses:
+        cells = [str(sum(d.faults.get(k, 0) for k in kinds)) for _, kinds in _MESSAGE_COLUMNS]
+        lines.append(
+            f"| {d.name} | {d.frames} | {d.accepted} | {' | '.join(cells)} | {', '.join(d.inputs) or '—'} |"
+        )
+    for problem in summary.get("input_problems") or []:
+        lines += ["", f"**{problem}**"]
+    return lines
+
+
 def write_report(
     report_dir: Path, overall: dict[str, Any], drives: Sequence[tuple[dict[str, Any], dict[str, str]]]
 ) -> Path:
@@ -205,6 +236,7 @@ def write_report(
         faults = {k: v for k, v in dec.items() if k != "rx"}
         if faults:
             lines += ["", "Decoder counts: " + ", ".join(f"{k} {v}" for k, v in sorted(faults.items()))]
+        lines += _message_table(summary)
         shares = summary.get("reason_share") or {}
         if shares:
             lines += [

@@ -5,6 +5,13 @@ is not the DBC's, its checksum is wrong, or its alive counter shows a frozen sen
 or the message has failed its counter check too often (a leaky count: +1 for every unexpected counter, -1 for
 every good one, frames refused while it is at ``MAX_BAD_COUNTER``, as in opendbc). One lost frame (a counter
 step of 2) is tolerated and counted. What is inside an accepted frame is the decoders' business.
+
+Every message's counts are kept per message too (``RxState.counters``), and its absences: a message with no
+accepted frame for longer than its timeout is *absent* (never received counts from the first frame or check
+the supervisor saw). :meth:`FrameSupervisor.check_absence` (the daemon, every tick) reports each absence as
+it begins and when the message returns; where nobody checks per tick (a replay) :meth:`accept` notices the
+gap when the message returns and :meth:`close` the absences still open at the end, so the ``timeout``
+count is the same either way.
 """
 
 from __future__ import annotations
@@ -42,6 +49,17 @@ COUNTER_KINDS: Final[tuple[str, ...]] = (
     "quality",  # signal values: the quality/valid signal rejected the value
     "unmapped_value",  # signal values: an enum value the mapping does not list
     "out_of_range",  # signal values: outside the DBC's or the configuration's range
+    "timeout",  # absences: no accepted frame for longer than the message's timeout (each counted once)
+)
+
+#: Kinds that drop a whole frame of a known message (its drop share, and what an absence was caused by).
+DROP_KINDS: Final[tuple[str, ...]] = (
+    "remote_frame",
+    "wrong_dlc",
+    "bad_checksum",
+    "counter_stuck",
+    "counter_invalid",
+    "decode_error",
 )
 
 
@@ -66,6 +84,24 @@ class RxState:
     counter_fail: int = 0
     last_rx: float = -math.inf  # monotonic arrival of the last accepted frame
     last_frame_ts: float = math.nan  # the frame's own timestamp (kernel/bus time) of that frame
+    absent: bool = False  # reported absent by check_absence and not back yet
+    absent_since: float = math.nan  # when the absence began (last accepted frame + timeout)
+    drops_since_rx: int = 0  # frames dropped since the last accepted one
+    last_drop: str = ""  # the kind of the last dropped frame
+
+
+@dataclass(frozen=True)
+class AbsenceEvent:
+    """A message's absence began (``returned`` False) or ended (True). ``since_s``: when it began;
+    ``dropped``/``last_drop``: frames of it that were dropped meanwhile (it was on the bus, refused)."""
+
+    message: str
+    returned: bool
+    now: float
+    since_s: float
+    never_received: bool
+    dropped: int
+    last_drop: str
 
 
 class FrameSupervisor:
@@ -75,6 +111,9 @@ class FrameSupervisor:
         self.counters = new_counters()
         self.by_id: dict[tuple[int, bool], RxState] = {}
         self.by_name: dict[str, RxState] = {}
+        self.t_start: float | None = None  # the first time seen (frame or check): absences count from it
+        self.last_now = -math.inf  # the latest time seen
+        self._returned: list[AbsenceEvent] = []
         for name in names:
             spec = config.messages[name]
             db_msg = config.database.get_message_by_name(name)
@@ -97,8 +136,66 @@ class FrameSupervisor:
         if st is not None:
             st.counters[kind] += n
 
+    def _drop(self, st: RxState, kind: str) -> None:
+        self._count(st, kind)
+        st.drops_since_rx += 1
+        st.last_drop = kind
+
+    def _seen(self, now: float) -> None:
+        if self.t_start is None:
+            self.t_start = now
+        if now > self.last_now:
+            self.last_now = now
+
+    def _deadline(self, st: RxState) -> float:
+        """When ``st`` counts as absent if nothing more is accepted."""
+        start = self.t_start if self.t_start is not None else -math.inf
+        return max(st.last_rx, start) + st.spec.timeout_s
+
+    def _event(self, st: RxState, returned: bool, now: float) -> AbsenceEvent:
+        return AbsenceEvent(
+            st.spec.name,
+            returned,
+            now,
+            st.absent_since,
+            not math.isfinite(st.last_rx),
+            st.drops_since_rx,
+            st.last_drop,
+        )
+
+    def check_absence(self, now: float) -> list[AbsenceEvent]:
+        """Absences that began by ``now`` and returns since the last call (each reported once)."""
+        self._seen(now)
+        events, self._returned = self._returned, []
+        for st in self.by_name.values():
+            if not st.absent and now > self._deadline(st):
+                st.absent = True
+                st.absent_since = self._deadline(st)
+                self._count(st, "timeout")
+                events.append(self._event(st, False, now))
+        return events
+
+    def close(self) -> list[AbsenceEvent]:
+        """The end of the frames (a replay's segment): the absences still open at the latest time seen."""
+        return self.check_absence(self.last_now) if self.t_start is not None else []
+
+    @property
+    def absent(self) -> list[str]:
+        """The messages reported absent and not back."""
+        return [name for name, st in self.by_name.items() if st.absent]
+
+    def _returns(self, st: RxState, now: float) -> None:
+        """An accepted frame of ``st``: the end of its absence (noticed here when nobody checked)."""
+        if st.absent:
+            st.absent = False
+            self._returned.append(self._event(st, True, now))
+        elif now > self._deadline(st):
+            self._count(st, "timeout")  # began and ended between two checks (or with none: a replay)
+        st.drops_since_rx = 0
+
     def accept(self, msg: can.Message, now: float) -> tuple[RxState, dict[str, Any]] | None:
         """Check one frame; the message state and its raw signal values, or None if it is dropped."""
+        self._seen(now)
         if msg.is_error_frame:
             self._count(None, "error_frame")
             return None
@@ -107,29 +204,30 @@ class FrameSupervisor:
             self._count(None, "unknown_id")
             return None
         if msg.is_remote_frame:
-            self._count(st, "remote_frame")
+            self._drop(st, "remote_frame")
             return None
         data = msg.data if msg.data is not None else b""
         if len(data) != st.spec.dlc:
-            self._count(st, "wrong_dlc")
+            self._drop(st, "wrong_dlc")
             return None
         cs = st.checksum
         if cs is not None and not cs.covers and not cs.check(data):
-            self._count(st, "bad_checksum")
+            self._drop(st, "bad_checksum")
             return None
         try:
             raw: Any = st.db_msg.decode(
                 bytes(data), decode_choices=False, scaling=False, decode_containers=False
             )
         except Exception:  # cantools raises several kinds on odd payloads; a frame must never crash us
-            self._count(st, "decode_error")
+            self._drop(st, "decode_error")
             return None
         if cs is not None and cs.covers and raw.get(st.checksum_signal) != cs.compute_signals(raw):
-            self._count(st, "bad_checksum")
+            self._drop(st, "bad_checksum")
             return None
         counter = raw.get(st.counter_signal) if st.counter_signal is not None else None
         if counter is not None and not self._check_counter(st, int(counter), now):
             return None
+        self._returns(st, now)
         st.last_rx = now
         st.last_frame_ts = float(msg.timestamp)
         self._count(st, "rx")
@@ -144,7 +242,7 @@ class FrameSupervisor:
         if delta == 0:
             # A repeated counter is a sender whose application has stopped: never refresh its values.
             st.counter_fail = min(st.counter_fail + 1, MAX_BAD_COUNTER)
-            self._count(st, "counter_stuck")
+            self._drop(st, "counter_stuck")
             return False
         if now - st.last_rx > st.spec.timeout_s:
             # After a gap longer than the timeout any step is plausible: resynchronise, start afresh.
@@ -159,6 +257,6 @@ class FrameSupervisor:
             st.counter_fail = min(st.counter_fail + 1, MAX_BAD_COUNTER)
             self._count(st, "counter_jump")
         if st.counter_fail >= MAX_BAD_COUNTER:
-            self._count(st, "counter_invalid")
+            self._drop(st, "counter_invalid")
             return False
         return True

@@ -22,7 +22,7 @@ import numpy as np
 
 from estimatord.config import Config, InputMapping
 from estimatord.io.dbc import signal_range
-from estimatord.io.frame_supervisor import FrameSupervisor
+from estimatord.io.frame_supervisor import AbsenceEvent, FrameSupervisor
 from estimatord.vocab.types import N_INPUTS
 
 
@@ -103,6 +103,20 @@ class InputDecoder:
     @property
     def message_counters(self) -> dict[str, dict[str, int]]:
         return {name: st.counters for name, st in self._sup.by_name.items()}
+
+    def check_absence(self, now_monotonic: float) -> list[AbsenceEvent]:
+        """Input messages whose absence began, or that came back, since the last call (see
+        :meth:`FrameSupervisor.check_absence`)."""
+        return self._sup.check_absence(now_monotonic)
+
+    def close(self) -> list[AbsenceEvent]:
+        """The end of the frames: the absences still open at the latest time seen are counted."""
+        return self._sup.close()
+
+    @property
+    def absent_messages(self) -> list[str]:
+        """Input messages absent (no accepted frame for longer than their timeout) and not back."""
+        return self._sup.absent
 
     @property
     def can_filters(self) -> list[dict[str, Any]]:

@@ -30,6 +30,7 @@ class StatusHealth:
     overruns_total: int  # loop overruns so far (HealthOverrun; OverrunCount saturates)
     state_restore_failed: bool
     tick_failures_total: int = 0  # estimator ticks that raised so far (HealthTickFault: grew since the last)
+    input_missing: bool = False  # a mapped input message is absent now (HealthInputMissing)
 
 
 class Broadcaster:
@@ -125,8 +126,9 @@ class Broadcaster:
                 "frame_errors": int(health.frame_faults_total > self._faults_at_status),
                 "overrun": int(health.overruns_total > self._overruns_at_status),
                 "state_restore_failed": int(health.state_restore_failed),
-                "overrun_count": min(health.overruns_total, 254),
+                "overrun_count": health.overruns_total,  # saturates at the signal's range (packer)
                 "tick_fault": int(health.tick_failures_total > self._tick_failures_at_status),
+                "input_missing": int(health.input_missing),
             },
             now,
         )

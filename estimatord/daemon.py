@@ -30,6 +30,7 @@ from typing import Any
 import can
 import numpy as np
 
+from estimatord.absence_log import AbsenceLog
 from estimatord.broadcast import Broadcaster, StatusHealth
 from estimatord.config import Config
 from estimatord.daemon_monitor import DaemonMonitor, rounded
@@ -49,6 +50,7 @@ from estimatord.io.notify import SystemdNotifier
 from estimatord.io.reconnect import LinkState, ManagedBus
 from estimatord.io.state import AlreadyRunning, InstanceLock
 from estimatord.logging_setup import LogOnce, get_logger
+from estimatord.message_diagnostics import inputs_by_message
 from estimatord.persistence import StateKeeper
 from estimatord.pipeline import RESTORE_CONFIRM_S, STANDSTILL_MPS, TickEvent, TickPipeline  # noqa: F401
 from estimatord.tick_guard import TickGuard
@@ -88,6 +90,7 @@ class Daemon:
         self.health = Health()
         self.frame_faults = LogOnce(self.log, "daemon_fault")  # packing, tick, state-save failures
         self.input_faults = InputFaultLog(self.decoder, self.log)
+        self.absence = AbsenceLog(self.decoder, self.log, inputs_by_message(config))
         self.estimate = NO_ESTIMATE
         self.stop_reason: str | None = None
         self._stop = asyncio.Event()
@@ -307,6 +310,7 @@ class Daemon:
         if self._tick_fault_file is not None and self._tick_fault_file.exists():
             raise RuntimeError(f"injected tick fault ({TICK_FAULT_ENV})")
         result = self.pipeline.tick(now)
+        self.absence.update(now)
         self.estimate = self.tick_guard.published(result.estimate, now)
         self._track(result.inputs, self.estimate, result.events)
         self.broadcaster.send_due(now, self.estimate, self._status_health())
@@ -324,6 +328,7 @@ class Daemon:
             overruns_total=self.ticker.overruns,
             state_restore_failed=self.health.state_restore_failed,
             tick_failures_total=self.tick_guard.total,
+            input_missing=self.absence.missing,
         )
 
     def _track(self, inputs: np.ndarray, est: Estimate, events: list[TickEvent]) -> None:

@@ -9,6 +9,8 @@ import math
 import time
 from typing import TYPE_CHECKING, Any
 
+from estimatord.message_diagnostics import diagnose, nonzero
+
 if TYPE_CHECKING:
     from estimatord.daemon import Daemon
 
@@ -94,6 +96,9 @@ class DaemonMonitor:
             "tx_dropped": c.tx_dropped,
             "reconnects": c.reconnects,
             "frame_faults": d.input_faults.counts(),
+            # Per input message, non-zero only, worst first; and those absent now (no frame within timeout).
+            "message_faults": nonzero(diagnose(d.decoder.message_counters, d.absence.inputs)),
+            "messages_missing": d.decoder.absent_messages,
             "daemon_faults": dict(d.frame_faults.counts),
             "ticks_failed": d.tick_guard.total,
             "output_marks": dict(d.broadcaster.packer.marks),

@@ -116,6 +116,7 @@ def display_state(decoder: OutputDecoder, now: float) -> dict[str, Any]:
             "frame_errors": bool(stat_v.get("frame_errors", 0.0) >= 0.5),
             "overrun": bool(stat_v.get("overrun", 0.0) >= 0.5),
             "state_restore_failed": bool(stat_v.get("state_restore_failed", 0.0) >= 0.5),
+            "input_missing": bool(stat_v.get("input_missing", 0.0) >= 0.5),
         }
     c = decoder.counters
     return {
@@ -177,7 +178,7 @@ def render_text(state: dict[str, Any], channel: str = "") -> str:
         cond = s["cond_log10"]
         lines.append(f"  estimator: {s['state']}   cond(M) 10^{_num(cond, '.2f')}")
         lines.append(f"  paused by: {reasons}")
-        health = ("input_timeout", "frame_errors", "overrun", "state_restore_failed")
+        health = ("input_timeout", "input_missing", "frame_errors", "overrun", "state_restore_failed")
         on = [k.replace("_", " ") for k in health if s[k]]
         if on:
             lines.append(f"  health:    {', '.join(on)}")

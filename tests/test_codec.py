@@ -535,7 +535,7 @@ def test_output_marks_what_it_cannot_carry(cfg: Config) -> None:
     s = op.pack_status(0, math.inf, DaemonState.DEGRADED, overrun_count=10_000, t=0.0)
     assert s is not None
     ds = dbs.decode(s.data)
-    assert ds["CondNumberLog10"] == pytest.approx(12.5) and ds["OverrunCount"] == 254
+    assert ds["CondNumberLog10"] == pytest.approx(12.5) and ds["OverrunCount"] == 126
     s2 = op.pack_status(0, math.nan, DaemonState.STARTING, t=0.0)
     assert s2 is not None
     assert dbs.decode(s2.data)["CondNumberLog10"] == "NotAvailable"

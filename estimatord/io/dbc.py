@@ -35,6 +35,7 @@ OUTPUT_FRAMES: Final[dict[str, dict[str, str]]] = {
         "state_restore_failed": "HealthStateRestore",
         "tick_fault": "HealthTickFault",
         "overrun_count": "OverrunCount",
+        "input_missing": "HealthInputMissing",
     },
 }
 OUTPUT_MESSAGES: Final[dict[str, str]] = {

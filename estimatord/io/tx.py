@@ -311,6 +311,7 @@ class OutputPacker:
         state_restore_failed: bool = False,
         overrun_count: int = 0,
         tick_fault: bool = False,
+        input_missing: bool = False,
         *,
         t: float,
     ) -> can.Message | None:
@@ -335,6 +336,7 @@ class OutputPacker:
         raw[sig["overrun"]] = int(bool(overrun))
         raw[sig["state_restore_failed"]] = int(bool(state_restore_failed))
         raw[sig["tick_fault"]] = int(bool(tick_fault))
+        raw[sig["input_missing"]] = int(bool(input_missing))
         lo_o, hi_o = tx.raw_range[sig["overrun_count"]]
         raw[sig["overrun_count"]] = min(max(int(overrun_count), lo_o), hi_o)  # saturating
         return tx.encode(raw, t)

@@ -1,7 +1,13 @@
-"""``estimatord check-config [FILE]``: validate a configuration against its DBC files.
+"""``estimatord check-config [FILE] [--log LOG]``: validate a configuration against its DBC files, and
+with ``--log`` against a recording of the car (any format ``replay`` reads).
 
 Exit 0 with a short summary when the file is usable; exit 1 with one line per problem (file, key, what is
-wrong) otherwise. Without FILE the embedded reference configuration is checked.
+wrong) otherwise. Without FILE the embedded reference configuration is checked. With ``--log`` a table
+follows (:mod:`estimatord.log_check`): per mapped message seen or absent (and the inputs it disables),
+frames, bad checksums, counter faults, wrong lengths, refused values and the cycle time; per input its
+range, whether it moves while the car does, the speed signals against each other, engine and gearbox speed
+against speed times the gear ratio, and the signs of torque and acceleration. Each failed row names what
+to fix; any failure makes the exit status 1.
 """
 
 from __future__ import annotations
@@ -11,6 +17,8 @@ import sys
 from typing import Any
 
 from estimatord.config import ConfigError, load_config, report_config_error
+from estimatord.log_check import DEFAULT_CYCLE_TOLERANCE_PCT
+from estimatord.message_diagnostics import DEFAULT_MAX_DROP_PCT
 
 
 def add_parser(sub: Any) -> None:
@@ -24,6 +32,23 @@ def add_parser(sub: Any) -> None:
         "file", nargs="?", default=None, help="configuration YAML (default: the embedded reference)"
     )
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing when the file is valid")
+    p.add_argument("--log", default=None, metavar="LOG", help="check the configuration against this log too")
+    p.add_argument(
+        "--max-drop-pct",
+        type=float,
+        default=DEFAULT_MAX_DROP_PCT,
+        metavar="PCT",
+        help=f"a message with more of its frames dropped fails (default {DEFAULT_MAX_DROP_PCT:g})",
+    )
+    p.add_argument(
+        "--cycle-tolerance-pct",
+        type=float,
+        default=DEFAULT_CYCLE_TOLERANCE_PCT,
+        metavar="PCT",
+        help="the median frame interval may differ this much from the configured cycle time "
+        f"(default {DEFAULT_CYCLE_TOLERANCE_PCT:g})",
+    )
+    p.add_argument("--all", action="store_true", help="with --log, list the checks that passed too")
     p.set_defaults(func=run)
 
 
@@ -34,6 +59,8 @@ def run(args: argparse.Namespace) -> int:
         return report_config_error(exc, "check-config", status=1)
     for w in cfg.warnings:
         print(f"warning: {w}", file=sys.stderr)
+    if args.log is not None:
+        return _check_log(cfg, args)
     if args.quiet:
         return 0
     print(f"{cfg.source}: OK{f' ({cfg.name})' if cfg.name else ''}")
@@ -63,3 +90,28 @@ def run(args: argparse.Namespace) -> int:
     )
     print(f"  fingerprint: {cfg.fingerprint()}")
     return 0
+
+
+def _check_log(cfg: Any, args: argparse.Namespace) -> int:
+    from estimatord.io.logs import LogOpenError, check_log_file
+    from estimatord.log_check import check_log
+
+    for name, value, hi in (
+        ("--max-drop-pct", args.max_drop_pct, 100.0),
+        ("--cycle-tolerance-pct", args.cycle_tolerance_pct, 1000.0),
+    ):
+        if not 0.0 <= value <= hi:
+            print(f"estimatord check-config: {name} must be 0..{hi:g}, not {value}", file=sys.stderr)
+            return 2
+    try:
+        check_log_file(args.log)
+    except LogOpenError as exc:
+        print(f"estimatord check-config: {exc}", file=sys.stderr)
+        return 2
+    try:
+        return check_log(
+            cfg, args.log, sys.stdout, args.max_drop_pct, args.cycle_tolerance_pct, verbose=args.all
+        )
+    except (ValueError, OSError, ImportError) as exc:  # an unknown suffix, a reader python-can lacks
+        print(f"estimatord check-config: {args.log}: {exc}", file=sys.stderr)
+        return 2

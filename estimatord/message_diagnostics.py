@@ -142,8 +142,10 @@ def message_problems(diagnoses: Iterable[MessageDiagnosis], max_drop_pct: float)
 
 
 def _counts(faults: Mapping[str, int], kinds: Iterable[str]) -> str:
+    """The non-zero counts of ``kinds``: the frames dropped first (the cause), each group largest first."""
     parts = [(k, faults[k]) for k in kinds if faults.get(k, 0)]
-    return ", ".join(f"{k} {n}" for k, n in sorted(parts, key=lambda kv: -kv[1])) or "none"
+    parts.sort(key=lambda kv: (kv[0] not in DROP_KINDS, -kv[1]))
+    return ", ".join(f"{k} {n}" for k, n in parts) or "none"
 
 
 def compact(diagnoses: Iterable[MessageDiagnosis], limit: int = 6) -> str:

@@ -43,7 +43,12 @@ def _shifted(frames: list[can.Message], start: int, by_s: float) -> list[can.Mes
     out = []
     for i, m in enumerate(frames):
         t = m.timestamp + (by_s if i >= start else 0.0)
-        out.append(can.Message(timestamp=t, arbitration_id=m.arbitration_id, data=m.data))
+        # is_extended_id kept: python-can's default (True) would make every frame an unknown 29-bit ID.
+        out.append(
+            can.Message(
+                timestamp=t, arbitration_id=m.arbitration_id, is_extended_id=m.is_extended_id, data=m.data
+            )
+        )
     return out
 
 

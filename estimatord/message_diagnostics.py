@@ -9,7 +9,8 @@ it on the bus, or every one dropped) or *dropped for more than* a share of its f
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+import argparse
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Final
 
@@ -74,6 +75,46 @@ class MessageDiagnosis:
             "faults": dict(self.faults),
             "inputs": list(self.inputs),
         }
+
+
+def percent(hi: float = 100.0) -> Callable[[str], float]:
+    """An argparse ``type``: a number 0..``hi`` (a percentage option), else a usage error naming it."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = float("nan")
+        if not 0.0 <= value <= hi:  # NaN fails too
+            raise argparse.ArgumentTypeError(f"must be a number 0..{hi:g}, not {text!r}")
+        return value
+
+    return parse
+
+
+def add_max_drop_argument(p: argparse.ArgumentParser, consequence: str) -> None:
+    """``--max-drop-pct`` (replay, check-config): the share of a message's frames that may be dropped."""
+    p.add_argument(
+        "--max-drop-pct",
+        type=percent(),
+        default=DEFAULT_MAX_DROP_PCT,
+        metavar="PCT",
+        help=f"a mapped message with more than PCT %% of its frames dropped (checksum, length, counter) "
+        f"{consequence} (default {DEFAULT_MAX_DROP_PCT:g})",
+    )
+
+
+def judge_decoder(decoder: Any, config: Config, max_drop_pct: float, summary: dict[str, Any]) -> list[str]:
+    """At the end of the frames (the absences still open are counted): every message's figures into
+    ``summary["messages"]`` (:meth:`MessageDiagnosis.as_dict`, worst first), and the problems
+    (:func:`message_problems`), returned and, when there are any, in ``summary["input_problems"]``."""
+    decoder.close()
+    diagnoses = diagnose(decoder.message_counters, inputs_by_message(config))
+    summary["messages"] = {d.name: d.as_dict() for d in diagnoses}
+    problems = message_problems(diagnoses, max_drop_pct)
+    if problems:
+        summary["input_problems"] = problems
+    return problems
 
 
 def inputs_by_message(config: Config) -> dict[str, list[str]]:

@@ -49,7 +49,7 @@ from typing import TYPE_CHECKING, Any, Final, TextIO
 import numpy as np
 
 from estimatord.estimates_csv import write_estimates_csv
-from estimatord.message_diagnostics import DEFAULT_MAX_DROP_PCT, diagnose, inputs_by_message, message_problems
+from estimatord.message_diagnostics import DEFAULT_MAX_DROP_PCT, add_max_drop_argument, judge_decoder
 from estimatord.progress import ProgressBar
 from estimatord.replay_collector import MAX_GAP_S
 from estimatord.replay_summary import FileResult, report_and_summary, segment_summary, summarise
@@ -88,14 +88,7 @@ def add_log_arguments(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help=f"a forward time jump longer than S seconds ends a segment (default {MAX_GAP_S:g})",
     )
-    p.add_argument(
-        "--max-drop-pct",
-        type=float,
-        default=DEFAULT_MAX_DROP_PCT,
-        metavar="PCT",
-        help="a mapped message with more than PCT %% of its frames dropped (checksum, length, counter) fails "
-        f"the replay, as one never decoded does (exit 1; default {DEFAULT_MAX_DROP_PCT:g})",
-    )
+    add_max_drop_argument(p, "fails the replay, as one never decoded does (exit 1)")
     p.add_argument(
         "--allow-missing",
         action="store_true",
@@ -206,10 +199,8 @@ def replay_file(
     v = np.nan_to_num(res.inputs[:, 0], nan=0.0) if len(res.t_s) else np.empty(0)
     distance = np.cumsum(np.abs(v)) * pipe.dt
     summary: dict[str, Any] = {"file": log, "format": reader.format, "frames": res.frames}
-    pipe.decoder.close()  # the absences still open at the end count too
+    problems = judge_decoder(pipe.decoder, config, max_drop_pct, summary) if res.frames else []
     summary.update(summarise(t_rel, res.rows, distance, pipe.dt, dict(pipe.decoder.counters)))
-    diagnoses = diagnose(pipe.decoder.message_counters, inputs_by_message(config))
-    summary["messages"] = {d.name: d.as_dict() for d in diagnoses}
     summary["t0_log_s"] = float(res.t_s[0]) if len(res.t_s) else None
     summary["segments"] = len(res.segments)
     summary["segment_list"] = segment_summary(res.segments, summary["t0_log_s"] or 0.0)
@@ -232,9 +223,6 @@ def replay_file(
     summary["wall_s"] = round(time.perf_counter() - wall0, 3)
     if on_progress is not None:
         on_progress(index, 1.0, summary["duration_s"])
-    problems = message_problems(diagnoses, max_drop_pct) if res.frames else []
-    if problems:
-        summary["input_problems"] = problems
     return FileResult(log, csv_path, summary, error, plots, warnings, problems)
 
 
@@ -299,10 +287,6 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     if max_gap_s is not None and not (math.isfinite(max_gap_s) and max_gap_s > 0):
         print(f"estimatord replay: --max-gap-s must be a positive number, not {max_gap_s}", file=err)
         return EXIT_USAGE
-    max_drop_pct = float(getattr(args, "max_drop_pct", DEFAULT_MAX_DROP_PCT))
-    if not 0.0 <= max_drop_pct <= 100.0:
-        print(f"estimatord replay: --max-drop-pct must be 0..100, not {max_drop_pct}", file=err)
-        return EXIT_USAGE
     if not args.out:
         print("estimatord replay: --out is required (the estimates CSV; a folder for several logs)", file=err)
         return EXIT_USAGE
@@ -334,41 +318,22 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     show = args.progress == "always" or (args.progress == "auto" and err.isatty())
     bar = ProgressBar(len(logs), [max(p.stat().st_size, 1) for p in logs], err, show)
     config_path = str(args.config) if args.config is not None else None
-    method = getattr(args, "estimator", None)
+    # replay_file's options after on_progress: --estimator, --max-gap-s, --max-drop-pct (0..100, argparse)
+    max_drop_pct = getattr(args, "max_drop_pct", DEFAULT_MAX_DROP_PCT)
+    options = (getattr(args, "estimator", None), max_gap_s, max_drop_pct)
 
     wall0 = time.perf_counter()
     results: list[FileResult | None] = [None] * len(logs)
     if jobs == 1:
         for i, p in enumerate(logs):
-            results[i] = replay_file(
-                i,
-                str(p),
-                config_path,
-                csvs[i],
-                report_dir,
-                on_progress=bar.update,
-                method=method,
-                max_gap_s=max_gap_s,
-                max_drop_pct=max_drop_pct,
-            )
+            results[i] = replay_file(i, str(p), config_path, csvs[i], report_dir, bar.update, *options)
             bar.done += 1
     else:
         ctx = mp.get_context("spawn")  # no fork of a process that may hold numba/LLVM threads
         queue = ctx.Queue()
         with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker, initargs=(queue,)) as pool:
             futs: dict[Future[FileResult], int] = {
-                pool.submit(
-                    replay_file,
-                    i,
-                    str(p),
-                    config_path,
-                    csvs[i],
-                    report_dir,
-                    None,
-                    method,
-                    max_gap_s,
-                    max_drop_pct,
-                ): i
+                pool.submit(replay_file, i, str(p), config_path, csvs[i], report_dir, None, *options): i
                 for i, p in enumerate(logs)
             }
             pending = set(futs)
@@ -383,8 +348,8 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     bar.finish()
     wall = time.perf_counter() - wall0
     final = [r for r in results if r is not None]
-    allow_missing = bool(getattr(args, "allow_missing", False))
-    errors = report_and_summary(final, report_dir, wall, jobs, out, err, allow_missing=allow_missing)
+    allow_missing = getattr(args, "allow_missing", False)
+    errors = report_and_summary(final, report_dir, wall, jobs, out, err, allow_missing)
     return EXIT_LOG_ERROR if errors else EXIT_OK
 
 

@@ -11,7 +11,7 @@ import io
 import json
 import math
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -49,11 +49,20 @@ class Run:
         self.rc: int | None = None
         self.events: list[dict[str, Any]] = []
         self.outputs: list[tuple[str, dict[str, float]]] = []
+        self.output_times: list[float] = []  # loop time each of ``outputs`` was read
 
 
-def run_daemon(cfg: Config, state_file: Path, seconds: float, signals: np.ndarray | None = None) -> Run:
+def run_daemon(
+    cfg: Config,
+    state_file: Path,
+    seconds: float,
+    signals: np.ndarray | None = None,
+    lose: Callable[[can.Message], bool] | None = None,
+    corrupt: Callable[[int, can.Message], bool] | None = None,
+) -> Run:
     """The real daemon for ``seconds`` of estimator time on a virtual clock (in-process, python-can's virtual
-    bus, nothing depends on the machine's speed), optionally fed a signal table from the moment it is READY.
+    bus, nothing depends on the machine's speed), optionally fed a signal table from the moment it is READY
+    (frames for which ``lose`` is true lost on the way, ``corrupt`` as :func:`play_signals` takes it).
     Its output frames are read back as a display would, at 5 ms intervals of that clock."""
     buf = io.StringIO()
     configure_logging("json", "debug", stream=buf)
@@ -82,6 +91,7 @@ def run_daemon(cfg: Config, state_file: Path, seconds: float, signals: np.ndarra
                     vals = dec.latest(role, now=loop.time())
                     assert vals is not None
                     run.outputs.append((role, vals))
+                    run.output_times.append(loop.time())
             while player.recv(0) is not None:  # the daemon's frames reach the player's bus too
                 pass
 
@@ -91,14 +101,15 @@ def run_daemon(cfg: Config, state_file: Path, seconds: float, signals: np.ndarra
                 await asyncio.sleep(0.005)
 
         def send(m: can.Message) -> bool:
-            player.send(m)
-            return True
+            if lose is None or not lose(m):
+                player.send(m)
+            return True  # a lost frame went out: it is the wire that lost it
 
         async def feed() -> None:
             if signals is None:
                 return
             await d.ready_event.wait()
-            await play_signals(cfg, send, signals, 0.01)
+            await play_signals(cfg, send, signals, 0.01, corrupt=corrupt)
 
         side = [asyncio.create_task(feed()), asyncio.create_task(listener())]
         try:

@@ -18,7 +18,7 @@ from typing import Any
 
 from estimatord.config import ConfigError, load_config, report_config_error
 from estimatord.log_check import DEFAULT_CYCLE_TOLERANCE_PCT
-from estimatord.message_diagnostics import DEFAULT_MAX_DROP_PCT
+from estimatord.message_diagnostics import add_max_drop_argument, percent
 
 
 def add_parser(sub: Any) -> None:
@@ -33,16 +33,10 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing when the file is valid")
     p.add_argument("--log", default=None, metavar="LOG", help="check the configuration against this log too")
-    p.add_argument(
-        "--max-drop-pct",
-        type=float,
-        default=DEFAULT_MAX_DROP_PCT,
-        metavar="PCT",
-        help=f"a message with more of its frames dropped fails (default {DEFAULT_MAX_DROP_PCT:g})",
-    )
+    add_max_drop_argument(p, "fails the --log check")
     p.add_argument(
         "--cycle-tolerance-pct",
-        type=float,
+        type=percent(1000.0),
         default=DEFAULT_CYCLE_TOLERANCE_PCT,
         metavar="PCT",
         help="the median frame interval may differ this much from the configured cycle time "
@@ -96,13 +90,6 @@ def _check_log(cfg: Any, args: argparse.Namespace) -> int:
     from estimatord.io.logs import LogOpenError, check_log_file
     from estimatord.log_check import check_log
 
-    for name, value, hi in (
-        ("--max-drop-pct", args.max_drop_pct, 100.0),
-        ("--cycle-tolerance-pct", args.cycle_tolerance_pct, 1000.0),
-    ):
-        if not 0.0 <= value <= hi:
-            print(f"estimatord check-config: {name} must be 0..{hi:g}, not {value}", file=sys.stderr)
-            return 2
     try:
         check_log_file(args.log)
     except LogOpenError as exc:

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Final, TextIO
 
@@ -62,7 +62,6 @@ class LogData:
     t: np.ndarray
     x: np.ndarray
     error: str | None = None
-    extra: dict[str, int] = field(default_factory=dict)
 
 
 def read_log(config: Config, path: str | Path, sample_hz: float = SAMPLE_HZ) -> LogData:
@@ -93,7 +92,7 @@ def read_log(config: Config, path: str | Path, sample_hz: float = SAMPLE_HZ) -> 
             latest = max(latest, ts - t0)  # a frame behind the latest is taken at the latest time
             while next_sample < latest:
                 t_rows.append(next_sample)
-                rows.append(decoder.snapshot(next_sample)[0].copy())
+                rows.append(decoder.snapshot(next_sample)[0])  # a new array each time
                 next_sample += step
             name = by_id.get((msg.arbitration_id, bool(msg.is_extended_id)))
             if name is not None:

@@ -18,6 +18,7 @@ median of its speed signals (vehicle speed and wheel speeds) is above :data:`MOV
 from __future__ import annotations
 
 import math
+import warnings
 from typing import TYPE_CHECKING, Final
 
 import numpy as np
@@ -94,8 +95,7 @@ def plausibility_findings(config: Config, t: np.ndarray, x: np.ndarray) -> list[
     out = _range_findings(x, avail)
     if not speeds:
         return [*out, Finding(WARN, "values", "moving", "no speed signal mapped: the value checks need one")]
-    vref = np.nanmedian(np.where(np.isfinite(x[:, speeds]), x[:, speeds], np.nan), axis=1) if speeds else None
-    assert vref is not None
+    vref = _row_median(x[:, speeds])
     moving = np.nan_to_num(vref, nan=0.0) > MOVING_MPS
     if moving.sum() * dt < MIN_MOVING_S:
         moved = moving.sum() * dt
@@ -108,6 +108,14 @@ def plausibility_findings(config: Config, t: np.ndarray, x: np.ndarray) -> list[
     out += _ratio_findings(config, x, avail, vref, moving)
     out += _sign_findings(x, avail, vref, moving, dt)
     return out
+
+
+def _row_median(a: np.ndarray) -> np.ndarray:
+    """The median of each row's valid values (NaN where none is)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # "All-NaN slice": no valid value at that sample
+        m: np.ndarray = np.nanmedian(a, axis=1)
+    return m
 
 
 def _range_findings(x: np.ndarray, avail: np.ndarray) -> list[Finding]:
@@ -169,7 +177,7 @@ def _speed_findings(x: np.ndarray, speeds: list[int], moving: np.ndarray) -> lis
     out = []
     for i in speeds:
         others = [j for j in speeds if j != i]
-        ref = np.nanmedian(x[:, others], axis=1)
+        ref = _row_median(x[:, others])
         sel = moving & np.isfinite(x[:, i]) & np.isfinite(ref) & (np.abs(ref) > MOVING_MPS)
         if sel.sum() < 10:
             continue

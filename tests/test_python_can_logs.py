@@ -34,6 +34,8 @@ def test_python_can_log_replays_with_its_frame_count(log: Path, tmp_path: Path) 
 
 
 def test_all_python_can_logs_in_one_replay_exit_0(tmp_path: Path) -> None:
-    rc = cli_main(["replay", str(DATA), "--out", str(tmp_path / "est"), "-j", "2"])
+    # Other cars' frames: none of the reference car's messages is in them, which replay reports and would
+    # fail on (exit 1); what is tested here is reading every file to its end, so that is a warning.
+    rc = cli_main(["replay", str(DATA), "--out", str(tmp_path / "est"), "-j", "2", "--allow-missing"])
     assert rc == 0
     assert len(list((tmp_path / "est").glob("*.csv"))) == len(LOGS)

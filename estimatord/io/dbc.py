@@ -37,6 +37,7 @@ OUTPUT_FRAMES: Final[dict[str, dict[str, str]]] = {
         "state_restore_failed": "HealthStateRestore",
         "tick_fault": "HealthTickFault",
         "overrun_count": "OverrunCount",
+        "input_missing": "HealthInputMissing",
     },
     # J1939's Combination Vehicle Weight group (builtin:estimatord_outputs_j1939.dbc): the estimated mass as
     # the gross combination weight; the tractor's own share (powered vehicle weight) is not estimated.

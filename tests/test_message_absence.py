@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import can
 import pytest
+from tools_support import frames_from_signals, synthetic_signals, with_bad_checksum
 
 from estimatord.config import Config, load_config
 from estimatord.io.rx import InputDecoder
 from estimatord.message_diagnostics import diagnose, inputs_by_message, message_problems
-from tests.tools_support import frames_from_signals, synthetic_signals, with_bad_checksum
 
 GAPS = ((2.0, 2.5), (4.0, 4.04), (6.0, 7.0))  # s: ESP_Dynamics (10 ms, timeout 30 ms) silent in each
 

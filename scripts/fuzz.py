@@ -51,6 +51,7 @@ sys.path.insert(0, str(REPO))
 COLUMNS = ("tried", "passed", "tracebacks", "hangs", "data_lost", "wrong")
 FRAME_CHUNK = 25_000
 LOG_BATCH = 20
+LOG_FORMATS = ("log", "asc", "blf", "trc", "mf4", "mf4-raw")
 
 
 def _env() -> dict[str, str]:
@@ -218,7 +219,7 @@ def _replay_batch(
     return out
 
 
-def _damaged_logs(work: Path, n: int, seed: int) -> list[dict[str, Any]]:
+def _damaged_logs(work: Path, n: int, seed: int, formats: list[str] | None) -> list[dict[str, Any]]:
     from fuzz_logs import clean_frames, damage, intact_frames, write_clean
 
     frames = clean_frames()
@@ -234,6 +235,8 @@ def _damaged_logs(work: Path, n: int, seed: int) -> list[dict[str, Any]]:
         data = clean[fmt].read_bytes()
         for k in range(count):
             d = damage(data, fmt, rng)
+            if formats and fmt not in formats:
+                continue  # drawn all the same: the formats kept get the damage of a full run
             p = work / "damaged" / f"d{fmt.replace('-', '')}{k:04d}.{fmt.split('-')[0]}"
             p.parent.mkdir(parents=True, exist_ok=True)
             p.write_bytes(d.data)
@@ -245,8 +248,10 @@ def _damaged_logs(work: Path, n: int, seed: int) -> list[dict[str, Any]]:
     return items
 
 
-def fuzz_logs(table: Table, n: int, jobs: int, seed: int, timeout_s: float, work: Path) -> None:
-    items = _damaged_logs(work, n, seed)
+def fuzz_logs(
+    table: Table, n: int, jobs: int, seed: int, timeout_s: float, work: Path, formats: list[str] | None = None
+) -> None:
+    items = _damaged_logs(work, n, seed, formats)
     batches = [items[i : i + LOG_BATCH] for i in range(0, len(items), LOG_BATCH)]
     out_dir = work / "out"
     out_dir.mkdir(exist_ok=True)
@@ -284,6 +289,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=13)
     ap.add_argument("--timeout", type=float, default=60.0, help="seconds per item before it is a hang")
     ap.add_argument("--only", nargs="*", default=None, choices=("frames", "configs", "logs", "kills"))
+    ap.add_argument("--formats", nargs="*", default=None, choices=LOG_FORMATS,
+                    help="only these formats in the logs class (mf4: compressed, mf4-raw: not)")  # fmt: skip
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
@@ -308,7 +315,7 @@ def main(argv: list[str] | None = None) -> int:
             elif cls == "configs":
                 fuzz_configs(table, sizes["configs"], args.jobs, args.seed, args.timeout)
             elif cls == "logs":
-                fuzz_logs(table, sizes["logs"], args.jobs, args.seed, args.timeout, work)
+                fuzz_logs(table, sizes["logs"], args.jobs, args.seed, args.timeout, work, args.formats)
             else:
                 fuzz_kills(table, sizes["kills"], args.jobs, args.seed, work)
             print(f"{cls}: {time.perf_counter() - t0:.0f} s", flush=True)

@@ -9,9 +9,9 @@ offset on: a cut, bit flips, an overwritten, deleted, inserted or repeated regio
 The *intact part* is what a reader can know without a byte at or after that offset, judged by python-can and
 the file layout, not by estimatord: in text formats the frames of the lines that end before it; in BLF the
 frames of the containers (python-can's unit of compression) that end before it; in an uncompressed MF4 the
-records of the data block before it, when the damage lies inside that block (python-can writes the MDF
-layout after the data, and compresses the data as one block, so other damage leaves nothing provably
-readable). :func:`judge_replay` calls the replay's estimates *lost* when the CSV lacks a row of the clean
+records of the data block before it (all of them when the damage lies after the block: python-can writes the
+MDF layout after the data, and its record layout is known without it); in a compressed MF4 none (python-can
+compresses the data as one block, so any damage leaves nothing provably readable). :func:`judge_replay` calls the replay's estimates *lost* when the CSV lacks a row of the clean
 replay up to two ticks before the last intact frame, and *wrong* when such a row differs.
 """
 
@@ -168,8 +168,8 @@ def intact_frames(clean: bytes, fmt: str, offset: int, folder: Path) -> int:
         return _count_python_can(clean[: ends[-1]], ".blf", folder) if ends else 0
     if fmt == "mf4-raw":
         first, size, n = _mf4_raw_records(clean)
-        if first <= offset < first + size * n:
-            return (offset - first) // size
+        if first <= offset:
+            return min((offset - first) // size, n)
     return 0
 
 

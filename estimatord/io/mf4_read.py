@@ -1,5 +1,10 @@
 """Reading ASAM MDF 4 bus logs (.mf4) through python-can's MF4Reader (asammdf underneath), with damage
-reported as a LogFormatError that names file and position, and asammdf's own noise kept off stderr."""
+reported as a LogFormatError that names file and position, and asammdf's own noise kept off stderr.
+
+An uncompressed file is also read from its blocks (:mod:`estimatord.io.mf4_raw`), which checks every record:
+when asammdf cannot open it, or a record is implausible, or the metadata had to be found off its links, the
+frames come from there, as far as they are intact, and the error names the byte where the damage starts.
+"""
 
 from __future__ import annotations
 
@@ -15,6 +20,8 @@ from typing import Any
 import can
 
 from estimatord.io.log_lines import describe_exception as _describe
+from estimatord.io.mf4_blocks import RawUnreadable
+from estimatord.io.mf4_raw import RawMf4, open_raw
 
 
 def read_mf4(
@@ -25,13 +32,21 @@ def read_mf4(
 
     prog = progress
     problem = None
+    raw, raw_why = _open_raw(path)
     with _destructor_errors() as cleanup:
         try:
             reader = MF4Reader(path)
         except Exception as exc:  # asammdf raises its own MdfException and plain ValueErrors
             problem = f"cannot open MDF file: {_describe(exc)}"
+    if raw is not None and (problem is not None or raw.damage is not None or raw.notes):
+        if problem is None:
+            with _destructor_errors():
+                reader.stop()
+                del reader
+        yield from _read_raw(raw, prog, error, problem)
+        return
     if problem is not None:
-        raise error("MDF structure", problem + _cleanup_note(cleanup))
+        raise error("MDF structure", problem + _cleanup_note(cleanup) + raw_why)
     try:
         for msg in reader:
             prog.frames += 1
@@ -45,6 +60,35 @@ def read_mf4(
     if problem is not None:
         raise error(f"frame {prog.frames}", problem + _cleanup_note(cleanup))
     prog.bytes_read = prog.bytes_total
+
+
+def _open_raw(path: str | Path) -> tuple[RawMf4 | None, str]:
+    """The file read from its blocks, or None and why not (as a note for the error)."""
+    try:
+        return open_raw(path), ""
+    except RawUnreadable as exc:
+        return None, f"; its records cannot be read from the blocks either: {exc}"
+
+
+def _read_raw(
+    raw: RawMf4, prog: Any, error: Callable[[str, str], Exception], asammdf_problem: str | None
+) -> Generator[can.Message, None, None]:
+    """The intact records of a damaged uncompressed file, then the error naming where the damage starts."""
+    for msg in raw.frames():
+        prog.frames += 1
+        yield msg
+    how = f"read from the data blocks directly ({raw.layout.source})"
+    context = "; ".join(([asammdf_problem] if asammdf_problem else []) + raw.notes)
+    context = f" ({context})" if context else ""
+    damage = raw.damage
+    if damage is None:
+        prog.bytes_read = prog.bytes_total
+        raise error("MDF structure", f"damaged MDF metadata{context}; all {raw.kept} CAN data frames {how}")
+    prog.bytes_read = damage.offset
+    raise error(
+        f"byte {damage.offset}, frame {damage.record}",
+        f"damaged MDF data from here: {damage.why}{context}; the {raw.kept} frames before it {how}",
+    )
 
 
 @contextlib.contextmanager

@@ -93,18 +93,24 @@ class Blocks:
         raw = bytes(self.buf[got[2] : got[3]])
         return raw.split(b"\0", 1)[0].decode("utf-8", "replace")
 
-    def find_shift(self, first_dg: int) -> None:
-        """Where the first DG lies if the link to it misses: the first DG block found after the link's
-        target minus some (bytes deleted) or anywhere (inserted), nearest to the link."""
+    def find_shift(self, hd_links: list[int]) -> None:
+        """How far the metadata moved when the header's link to the first DG misses: the shift that puts a
+        DG there whose CG link, and the header's FH link, land on their blocks too; nearest first."""
+        first_dg = hd_links[0]
         if self._exact(first_dg, b"##DG") is not None:
             return
-        best = None
+        shifts = []
         pos = self.buf.find(b"##DG", 64)
         while pos != -1:
-            if self._exact(pos, b"##DG") is not None and (best is None or abs(pos - first_dg) < abs(best)):
-                best = pos - first_dg
+            if self._exact(pos, b"##DG") is not None:
+                shifts.append(pos - first_dg)
             pos = self.buf.find(b"##DG", pos + 1)
-        self.shift = best or 0
+        for shift in sorted(shifts, key=abs):
+            dg = self._exact(first_dg + shift, b"##DG")
+            fh_ok = len(hd_links) < 2 or not hd_links[1] or self._exact(hd_links[1] + shift, b"##FH")
+            if dg is not None and fh_ok and self._exact(dg[1][1] + shift, b"##CG") is not None:
+                self.shift = shift
+                return
 
 
 def start_time_s(blocks: Blocks) -> float:
@@ -220,7 +226,7 @@ def find_group(blocks: Blocks) -> Group:
     """The DG/CG of the CAN_DataFrame records (the one with records, if python-can wrote empty others)."""
     hd = blocks.at(64, b"##HD")
     assert hd is not None
-    blocks.find_shift(hd[1][0])
+    blocks.find_shift(hd[1])
     found: list[Group] = []
     addr, seen = hd[1][0], set[int]()
     while addr and addr not in seen and len(seen) < 10_000:

@@ -9,8 +9,10 @@ record that cannot be vouched for.
 The blocks and the record layout come from :mod:`estimatord.io.mf4_blocks` (which finds them also where a
 byte inserted or deleted moved them, and falls back on python-can's own layout).
 
-A record is damaged when a field is implausible: time not finite or going backwards, DLC > 15, a data
-length that disagrees with the DLC, an ID out of its range, a flag byte other than 0/1, a wrong record id.
+A record is damaged when a field is implausible: a time that is not finite, goes backwards, returns to 0 or
+is a tiny non-zero number (bytes misread as one), DLC > 15, a data length that disagrees with the DLC, an
+ID out of its range, a flag byte other than 0/1, a wrong record id; and where the metadata was found moved
+(bytes inserted or deleted before it), a time later than the last record's.
 Damage that moves the bytes shows first in the record after the one it hit, so the record before a damaged
 one is not kept either. Bytes changed inside a frame's payload leave no trace in the structure (the frame's
 own checksum and counter, checked by the decoder, are the guard there).
@@ -121,15 +123,23 @@ def _records(stream: bytes, layout: Layout) -> np.ndarray:
     return np.frombuffer(stream, dtype=dtype, count=len(stream) // layout.size)
 
 
-def _first_damage(rec: np.ndarray, layout: Layout) -> tuple[int, str] | None:
-    """The first implausible record (module docstring) and why, None when all are plausible."""
+def _implausible(rec: np.ndarray, layout: Layout, order: bool = True) -> list[tuple[np.ndarray, str]]:
+    """Per check of the module docstring: which records fail it, and what it says (``order``: include the
+    time order, the one check that depends on the record before)."""
     names = set(rec.dtype.names or ())
     t = rec["time"].astype(np.float64)
     checks: list[tuple[np.ndarray, str]] = [(~np.isfinite(t), "its time is not a finite number")]
     with np.errstate(invalid="ignore"):
+        # below a picosecond but not 0: the bytes of a misread record, not a time (subnormal and the like)
+        checks.append(((t != 0) & (np.abs(t) < 1e-12), "its time is not a plausible number"))
         back = np.zeros(len(t), dtype=bool)
         back[1:] = t[1:] < t[:-1]
-    checks.append((back, "its time goes backwards"))
+        # a time of exactly 0 after another: zero padding read as a time (a clock does not return to 0)
+        zero = np.zeros(len(t), dtype=bool)
+        zero[1:] = (t[1:] == 0) & (t[:-1] != 0)
+    if order:
+        checks.append((back, "its time goes backwards"))
+        checks.append((zero, "its time returns to 0"))
     if layout.record_id is not None:
         checks.append((rec["record_id"] != layout.record_id, "its record id is wrong"))
     for flag in _FLAGS:
@@ -153,8 +163,13 @@ def _first_damage(rec: np.ndarray, layout: Layout) -> tuple[int, str] | None:
     checks.append((length > min(room, 64), "its data length exceeds the data field"))
     if "BRS" in names and "ESI" in names:
         checks.append((~fd & ((rec["BRS"] == 1) | (rec["ESI"] == 1)), "BRS/ESI set on a classic frame"))
+    return checks
+
+
+def _first_damage(rec: np.ndarray, layout: Layout) -> tuple[int, str] | None:
+    """The first implausible record and why, None when all are plausible."""
     first, why = len(rec), ""
-    for bad, reason in checks:
+    for bad, reason in _implausible(rec, layout):
         hit = np.flatnonzero(bad[:first])
         if len(hit) and hit[0] < first:
             first, why = int(hit[0]), reason
@@ -176,6 +191,27 @@ def _check(raw: RawMf4, stream_bytes: int, declared: int) -> None:
         raw.damage = Damage(n, raw.file_offset(n), f"the data ends after {n} of {declared} records")
     elif stream_bytes % raw.layout.size:
         raw.damage = Damage(n, raw.file_offset(n), "the data block ends within a record")
+
+
+def _limit_to_unmoved(raw: RawMf4, buf: bytes, shift: int) -> None:
+    """Bytes inserted (``shift`` > 0) or deleted before the metadata: the records after the place where that
+    happened lie ``shift`` bytes off, so the last record read shifted is a true one (unless the place lies
+    after the records: then the block after the data is where it should be). No kept record is later."""
+    _stream, off, length = raw.file_offsets[-1]
+    if buf[off + length : off + length + 2] in (b"##", b""):
+        return
+    last_at = off + length - raw.layout.size + shift
+    if raw.kept == 0 or last_at < 0 or last_at + raw.layout.size > len(buf):
+        return
+    last = _records(buf[last_at : last_at + raw.layout.size], raw.layout)
+    if any(mask[0] for mask, _why in _implausible(last, raw.layout, order=False)):
+        return  # the last record is damaged too: no bound from it
+    kept_t = raw.records["time"][: raw.kept].astype(np.float64)
+    limit = int(np.searchsorted(kept_t, float(last["time"][0]), side="right"))
+    if limit < raw.kept:
+        raw.kept = max(limit - 1, 0)  # the record before the first misread one may straddle the place
+        why = f"record {limit} is later than the last record ({abs(shift)} bytes moved the records after it)"
+        raw.damage = Damage(raw.kept, raw.file_offset(raw.kept), why)
 
 
 def open_raw(path: str | Path) -> RawMf4:
@@ -215,4 +251,5 @@ def open_raw(path: str | Path) -> RawMf4:
         best.notes.append(f"the channel blocks cannot be read: {group.layout_problem}")
     if blocks.shift:
         best.notes.append(f"the metadata lies {blocks.shift:+d} bytes from where its links point")
+        _limit_to_unmoved(best, buf, blocks.shift)
     return best

@@ -75,6 +75,7 @@ def _damaged(data: bytes, kind: str, at: int) -> bytes:
         "insert": data[:at] + noise + data[at:],
         "delete": data[:at] + data[at + 16 :],
         "truncate": data[:at],
+        "repeat": data[:at] + data[at - 200 : at] + data[at:],  # true records again: time goes backwards
     }[kind]
 
 
@@ -109,13 +110,14 @@ def test_damage_in_the_data_block_keeps_the_frames_before_it(
 
 
 def test_the_frames_read_from_a_damaged_file_are_the_clean_ones(clean: Path, tmp_path: Path) -> None:
-    """Never a garbage frame: whatever is read before the error equals the clean file's frames."""
+    """Never a garbage frame: whatever is read before the error equals the clean file's frames (python-can
+    zero-pads the data bytes, so records misread after moved bytes often look plausible field by field)."""
     data = clean.read_bytes()
     first = _first_record(data)
     ref = [_key(m) for m in MF4Reader(clean)]
     rng = random.Random(13)
     for i in range(40):
-        kind = rng.choice(["insert", "delete", "truncate"])
+        kind = rng.choice(["insert", "delete", "truncate", "repeat"])
         at = rng.randrange(first, first + len(ref) * RECORD)
         bad = tmp_path / f"d{i}.mf4"
         bad.write_bytes(_damaged(data, kind, at))

@@ -107,7 +107,7 @@ class RawMf4:
 # ---------------------------------------------------------------------------------------------------------
 
 
-def _records(stream: bytes, layout: Layout) -> np.ndarray:
+def _records(stream: bytes | memoryview, layout: Layout) -> np.ndarray:
     names, offsets, formats = [], [], []
     shift = 0
     if layout.id_type is not None:
@@ -224,13 +224,17 @@ def open_raw(path: str | Path) -> RawMf4:
     start_s = start_time_s(blocks)
     group = find_group(blocks)
     spans = data_blocks(blocks, group.data_link)
-    stream = b"".join(buf[o : o + n] for o, n in spans)
+    if not spans:
+        raise RawUnreadable("the CAN_DataFrame group has no data block")
+    # one block (python-can): a view of the file's bytes, no copy; a list of them: joined
+    view = memoryview(buf)
+    stream = (
+        view[spans[0][0] : sum(spans[0])] if len(spans) == 1 else b"".join(view[o : o + n] for o, n in spans)
+    )
     offsets, at = [], 0
     for o, n in spans:
         offsets.append((at, o, n))
         at += n
-    if not offsets:
-        raise RawUnreadable("the CAN_DataFrame group has no data block")
     best: RawMf4 | None = None
     if group.layout is not None:
         best = RawMf4(Path(path), start_s, group.layout, _records(stream, group.layout), offsets)

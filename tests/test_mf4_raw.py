@@ -159,3 +159,16 @@ def test_damaged_channel_blocks_read_with_python_cans_layout(clean: Path, tmp_pa
     with pytest.raises(LogFormatError, match=r"damaged MDF metadata.*python-can's layout") as ei:
         got.extend(_key(m) for m in read_log(bad))
     assert got == ref and ei.value.position == "MDF structure"
+
+
+def test_a_header_time_zone_out_of_range_is_an_error_not_a_traceback(clean: Path, tmp_path: Path) -> None:
+    # found by a stress run: 4 bytes inserted into the ##HD made its time zone offset 22 days
+    data = bytearray(clean.read_bytes())
+    hd_data = 64 + 24 + 6 * 8  # the ##HD's 24-byte header and 6 links
+    struct.pack_into("<hhB", data, hd_data + 8, 30000, 0, 2)  # tz offset (min), DST (min), "offset valid"
+    bad = tmp_path / "tz.mf4"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(LogFormatError) as ei:
+        for _ in read_log(bad):
+            pass
+    assert ei.value.path == str(bad) and "time zone offset of 30000 minutes is out of range" in str(ei.value)

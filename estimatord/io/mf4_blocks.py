@@ -24,6 +24,11 @@ _HEADER: Final = struct.Struct("<4s4sQQ")  # block id, reserved, length, link co
 _HD_TIME: Final = struct.Struct("<QhhB")  # abs_time (ns), tz_offset (min), dst (min), time_flags
 _CG_DATA: Final = struct.Struct("<QQHH4xII")  # record id, cycles, flags, path sep, record bytes, inval. bytes
 _CN_DATA: Final = struct.Struct("<BBBBII")  # channel type, sync, data type, bit offset, byte offset, bits
+#: The links and data bytes a block must have for the fields read here (MDF 4.1 block layouts).
+_MINIMUM: Final = {
+    b"##HD": (1, _HD_TIME.size), b"##DG": (3, 1), b"##CG": (2, _CG_DATA.size), b"##CN": (8, _CN_DATA.size),
+    b"##DL": (1, 0), b"##HL": (1, 0), b"##FH": (2, 0),
+}  # fmt: skip
 _CG_VLSD: Final = 1
 _HD_LOCAL_TIME: Final = 1
 _DATA_TYPES: Final = {0: "<u", 1: ">u", 4: "<f", 5: ">f"}  # unsigned and float, Intel/Motorola
@@ -78,10 +83,15 @@ class Blocks:
         if addr <= 0 or addr + _HEADER.size > self.size:
             return None
         bid, _reserved, length, nlinks = _HEADER.unpack_from(self.buf, addr)
-        if bid != want or nlinks > 1_000_000 or length < _HEADER.size + 8 * nlinks:
+        min_links, min_data = _MINIMUM.get(want, (0, 0))
+        if (
+            bid != want
+            or not min_links <= nlinks <= 1_000_000
+            or length < _HEADER.size + 8 * nlinks + min_data
+        ):
             return None
         data = addr + _HEADER.size + 8 * nlinks
-        if data > self.size or (want != b"##DT" and addr + length > self.size):
+        if data + min_data > self.size or (want != b"##DT" and addr + length > self.size):
             return None  # a DT may be cut off (its records are checked one by one); metadata may not
         links = list(struct.unpack_from(f"<{nlinks}Q", self.buf, addr + _HEADER.size))
         return addr, links, data, min(addr + length, self.size)
@@ -122,6 +132,8 @@ def start_time_s(blocks: Blocks) -> float:
     abs_ns, tz_min, dst_min, flags = _HD_TIME.unpack_from(blocks.buf, hd[2])
     seconds = abs_ns / 10**9
     local = bool(flags & _HD_LOCAL_TIME)
+    if not local and abs(tz_min + dst_min) >= 24 * 60:
+        raise RawUnreadable(f"the header's time zone offset of {tz_min + dst_min} minutes is out of range")
     tz = UTC if local else timezone(timedelta(minutes=tz_min + dst_min))
     try:
         start = datetime.fromtimestamp(seconds, tz)
@@ -238,12 +250,16 @@ def find_group(blocks: Blocks) -> Group:
         if cg is not None and len(cg[1]) >= 2:
             rec_id, cycles, flags, _sep, nbytes, inval = _CG_DATA.unpack_from(blocks.buf, cg[2])
             group = Group(dg[1][2], blocks.buf[dg[2]], rec_id, cycles, nbytes + inval, None)
-            names = [n for n, *_ in _channels(blocks, cg[1][1])]
+            try:
+                names = [n for n, *_ in _channels(blocks, cg[1][1])]
+            except RawUnreadable as exc:  # a group with records and channels unreadable: it may be the one
+                names, group.layout_problem = ["CAN_DataFrame"], str(exc)
             if "CAN_DataFrame" in names and not flags & _CG_VLSD and cycles:
                 if blocks.at(cg[1][0], b"##CG") is not None:
                     raise RawUnreadable("an unsorted data group (several channel groups in one)")
                 try:
-                    group.layout = _layout_from_channels(blocks, cg[1][1], group, cg[0])
+                    if not group.layout_problem:
+                        group.layout = _layout_from_channels(blocks, cg[1][1], group, cg[0])
                 except RawUnreadable as exc:  # damaged or unusual: python-can's layout is tried next
                     group.layout_problem = str(exc)
                 found.append(group)

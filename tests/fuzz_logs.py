@@ -11,8 +11,9 @@ the file layout, not by estimatord: in text formats the frames of the lines that
 frames of the containers (python-can's unit of compression) that end before it; in an uncompressed MF4 the
 records of the data block before it (all of them when the damage lies after the block: python-can writes the
 MDF layout after the data, and its record layout is known without it); in a compressed MF4 none (python-can
-compresses the data as one block, so any damage leaves nothing provably readable). :func:`judge_replay` calls the replay's estimates *lost* when the CSV lacks a row of the clean
-replay up to two ticks before the last intact frame, and *wrong* when such a row differs.
+compresses the data as one block, so any damage leaves nothing provably readable). :func:`judge_replay`
+calls the replay's estimates *lost* when the CSV lacks a row of the clean replay up to two ticks before the
+last intact frame, and *wrong* when such a row differs.
 """
 
 from __future__ import annotations

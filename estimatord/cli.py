@@ -18,6 +18,7 @@ SUBCOMMANDS: dict[str, str] = {
     "display": "display",
     "bench": "bench",
     "warm-cache": "warm_cache",
+    "calibrate": "calibrate",
 }
 
 

@@ -42,6 +42,9 @@ def add_parser(sub: Any) -> None:
     a.add_argument("--workers", type=int, default=None, help="worker processes (default: CPU count)")
     a.add_argument("--set", dest="overrides", action="append", type=_parse_override, default=[],
                    metavar="SECTION.KEY=VALUE", help="override a setting for this run (tuning)")
+    a.add_argument("--calibrated", action="store_true",
+                   help="calibrate on a tuning drive of known mass, evaluate elsewhere "
+                   "(sim/bench_calibrated.py)")
     a.set_defaults(func=run)
 
 
@@ -49,6 +52,8 @@ def run(args: argparse.Namespace) -> int:
     from estimatord.sim.bench import FULL, QUICK, run_bench, write_json
 
     plan = QUICK if args.quick else FULL
+    if args.calibrated:
+        return _run_calibrated(args, plan)
     seed_sets = ("tuning", "evaluation") if args.seed_set == "both" else (args.seed_set,)
     overrides = tuple(args.overrides)
 
@@ -71,6 +76,22 @@ def run(args: argparse.Namespace) -> int:
 
         write_report(outcome, args.report)
     _print_table(outcome)
+    return 0
+
+
+def _run_calibrated(args: argparse.Namespace, plan: Any) -> int:
+    import json
+
+    from estimatord.sim.bench_calibrated import calibrated_table, run_calibrated_bench
+
+    outcome = run_calibrated_bench(plan, workers=args.workers)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"rows": outcome.rows, "calibrations": outcome.extras["calibrations"],
+                       "calibration_drive": outcome.extras["calibration_drive"],
+                       "ballast_diff_per_seed": outcome.extras["ballast_diff_per_seed"]}, fh, indent=1)
+    print(calibrated_table(outcome))
+    print(f"{outcome.units} drive pairs in {outcome.wall_s:.1f} s")
     return 0
 
 

@@ -7,6 +7,8 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Final
 
+from estimatord.calibration.file import Calibration, CalibrationFileError, read_calibration
+from estimatord.config.calibration import calibrated_inputs, calibrated_vehicle
 from estimatord.config.coerce import excerpt
 from estimatord.config.context import LoadContext
 from estimatord.config.errors import ConfigError
@@ -34,21 +36,34 @@ TOP_KEYS: Final = (
     "outputs",
     "state",
     "logging",
+    "calibration",
 )
 
 
-def load_config(path: str | Path | None) -> Config:
+def load_config(path: str | Path | None, calibration: str | Path | None = None,
+                apply_calibration: bool = True) -> Config:
     """Load and validate a configuration file (None: the embedded reference vehicle).
 
+    ``calibration``: a calibration file to apply instead of the configuration's ``calibration:`` key (a
+    command's ``--calibration``); ``apply_calibration=False``: neither (what ``calibrate`` fits against).
     Raises :class:`ConfigError` listing every problem found.
     """
     p = default_config_path() if path is None else Path(path)
     source = str(p) if path is not None else f"{p} (embedded default)"
     raw = read_yaml(p, source)
-    return build_config(LoadContext(source, p.absolute().parent), raw, None if path is None else p)
+    ctx = LoadContext(source, p.absolute().parent)
+    cal = _CalibrationRequest(apply_calibration, None if calibration is None else Path(calibration))
+    return build_config(ctx, raw, None if path is None else p, cal)
 
 
-def build_config(ctx: LoadContext, raw: Any, path: Path | None) -> Config:
+@dataclasses.dataclass(frozen=True)
+class _CalibrationRequest:
+    apply: bool = True
+    override: Path | None = None  # --calibration FILE (relative to the working directory)
+
+
+def build_config(ctx: LoadContext, raw: Any, path: Path | None,
+                 calibration: _CalibrationRequest | None = None) -> Config:
     """Every section of the parsed document ``raw``; raises :class:`ConfigError` with all problems."""
     if not isinstance(raw, Mapping):
         raise ConfigError([f"{ctx.source}: the file must be a YAML mapping of sections"])
@@ -68,6 +83,14 @@ def build_config(ctx: LoadContext, raw: Any, path: Path | None) -> Config:
     if ctx.errors:
         raise ConfigError(ctx.errors)
     assert all(v is not None for v in settings.values())
+    base_fp = fingerprint(settings["vehicle"], inputs, dbc_paths)
+    cal = _calibration(ctx, raw, calibration or _CalibrationRequest(), base_fp)
+    if ctx.errors:
+        raise ConfigError(ctx.errors)
+    vehicle = settings["vehicle"]
+    if cal is not None:
+        vehicle = calibrated_vehicle(vehicle, cal)
+        inputs = calibrated_inputs(inputs, cal)
     return Config(
         path=path,
         source=ctx.source,
@@ -75,7 +98,7 @@ def build_config(ctx: LoadContext, raw: Any, path: Path | None) -> Config:
         dbc_paths=tuple(dbc_paths),
         inputs=inputs,
         messages=messages,
-        vehicle=settings["vehicle"],
+        vehicle=vehicle,
         estimator=settings["estimator"],
         supervisor=settings["supervisor"],
         output=settings["output"],
@@ -85,8 +108,36 @@ def build_config(ctx: LoadContext, raw: Any, path: Path | None) -> Config:
         name=name,
         database=ctx.db,
         warnings=tuple(ctx.warnings),
-        _fingerprint=fingerprint(settings["vehicle"], inputs, dbc_paths),
+        _fingerprint=fingerprint(vehicle, inputs, dbc_paths) if cal is not None else base_fp,
+        calibration=cal,
+        base_fingerprint=base_fp,
     )
+
+
+def _calibration(ctx: LoadContext, raw: Mapping[str, Any], req: _CalibrationRequest,
+                 base_fp: str) -> Calibration | None:
+    """The calibration file to apply (the override, else the ``calibration`` key), checked against the
+    configuration's fingerprint; None when there is none or it is not to be applied."""
+    if not req.apply:
+        return None
+    cal_path: Path | None = req.override
+    if cal_path is None:
+        value = raw.get("calibration")
+        if value is None:
+            return None
+        cal_path = ctx.expand_path(value, "calibration")
+        if cal_path is None:
+            return None
+    try:
+        cal = read_calibration(cal_path)
+    except CalibrationFileError as exc:
+        ctx.err("calibration", str(exc))
+        return None
+    if cal.fingerprint != base_fp:
+        ctx.err("calibration", f"{cal_path}: made for configuration fingerprint {cal.fingerprint}, this "
+                f"configuration's (vehicle, inputs, DBC) is {base_fp}: calibrate again for it")
+        return None
+    return cal
 
 
 def _build_settings(ctx: LoadContext, raw: Mapping[str, Any]) -> dict[str, Any]:

@@ -15,6 +15,7 @@ from typing import Final
 import cantools
 import numpy as np
 
+from estimatord.calibration.file import Calibration
 from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
 from estimatord.vocab.types import INPUT_INDEX, INPUT_NAMES, N_INPUTS
 from estimatord.vocab.vehicle import VehicleParams
@@ -155,6 +156,8 @@ class Config:
     database: cantools.database.can.Database = field(repr=False, compare=False, default=None)  # type: ignore[assignment]
     warnings: tuple[str, ...] = ()
     _fingerprint: str = field(repr=False, default="")
+    calibration: Calibration | None = field(repr=False, default=None)  # applied (config/calibration.py)
+    base_fingerprint: str = field(repr=False, default="")  # before the calibration: what a calibration names
 
     @property
     def available(self) -> np.ndarray:

@@ -1,0 +1,1 @@
+"""Calibration from drives of known mass: the fit (``estimatord calibrate``), its file and its application."""

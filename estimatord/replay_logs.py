@@ -144,6 +144,7 @@ def replay_file(
     on_progress: Callable[[int, float, float], None] | None = None,
     method: str | None = None,
     max_gap_s: float | None = None,
+    calibration: str | None = None,
 ) -> FileResult:
     """Replay one log (in a worker process, or in-process for a single file). ``method`` overrides
     ``estimator.method`` (``--estimator``), ``max_gap_s`` the time jump that starts a segment."""
@@ -152,7 +153,7 @@ def replay_file(
     from estimatord.pipeline import LIVE_FRAME_STAMP, TickPipeline
 
     wall0 = time.perf_counter()
-    config = load_config(config_path)
+    config = load_config(config_path, calibration=calibration)
     if method is not None and method != config.estimator.method:
         config = dataclasses.replace(config, estimator=dataclasses.replace(config.estimator, method=method))
     pipe = TickPipeline(config)
@@ -279,7 +280,8 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     from estimatord.config import ConfigError, load_config, report_config_error
 
     try:
-        load_config(args.config)  # validate once here, so a bad configuration is one message, not N
+        # Validate once here, so a bad configuration is one message, not N.
+        load_config(args.config, calibration=getattr(args, "calibration", None))
     except ConfigError as exc:
         return report_config_error(exc, "estimatord replay", status=EXIT_USAGE, stream=err)
     logs, unusable = _expand_logs(args.logs)
@@ -305,6 +307,8 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     bar = ProgressBar(len(logs), [max(p.stat().st_size, 1) for p in logs], err, show)
     config_path = str(args.config) if args.config is not None else None
     method = getattr(args, "estimator", None)
+    cal = getattr(args, "calibration", None)
+    cal_path = str(cal) if cal is not None else None
 
     wall0 = time.perf_counter()
     results: list[FileResult | None] = [None] * len(logs)
@@ -319,6 +323,7 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
                 on_progress=bar.update,
                 method=method,
                 max_gap_s=max_gap_s,
+                calibration=cal_path,
             )
             bar.done += 1
     else:
@@ -327,7 +332,8 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
         with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker, initargs=(queue,)) as pool:
             futs: dict[Future[FileResult], int] = {
                 pool.submit(
-                    replay_file, i, str(p), config_path, csvs[i], report_dir, None, method, max_gap_s
+                    replay_file, i, str(p), config_path, csvs[i], report_dir, None, method, max_gap_s,
+                    cal_path,
                 ): i
                 for i, p in enumerate(logs)
             }

@@ -23,13 +23,14 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "file", nargs="?", default=None, help="configuration YAML (default: the embedded reference)"
     )
+    p.add_argument("--calibration", default=None, help="check this calibration file against it")
     p.add_argument("-q", "--quiet", action="store_true", help="print nothing when the file is valid")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     try:
-        cfg = load_config(args.file)
+        cfg = load_config(args.file, calibration=args.calibration)
     except ConfigError as exc:
         return report_config_error(exc, "check-config", status=1)
     for w in cfg.warnings:
@@ -61,5 +62,9 @@ def run(args: argparse.Namespace) -> int:
         f"  vehicle: {v.mass_kg:g} kg ({v.mass_min_kg:g}..{v.mass_max_kg:g}), {v.n_gears} gears, "
         f"r {v.wheel_radius_m:g} m; estimator {cfg.estimator.method} at {cfg.estimator.rate_hz:g} Hz"
     )
+    if cfg.calibration is not None:
+        cal = cfg.calibration
+        print(f"  calibration: {cal.source} (made for {cal.fingerprint}, mass {cal.mass_kg:g} kg): "
+              + ", ".join(f"{k} {p.value:.4g}±{p.std:.2g}" for k, p in cal.params.items()))
     print(f"  fingerprint: {cfg.fingerprint()}")
     return 0

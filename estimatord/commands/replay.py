@@ -38,6 +38,8 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     p.add_argument("--out", required=True, type=Path, help="CSV of estimates to write (a folder for LOGs)")
     p.add_argument("--estimator", choices=ESTIMATORS, default=None, help="override estimator.method")
     p.add_argument("--config", type=Path, default=None, help="vehicle configuration (default: reference)")
+    p.add_argument("--calibration", type=Path, default=None,
+                   help="calibration file to apply (overrides the configuration's calibration:)")
     from estimatord.replay_logs import add_log_arguments  # the LOG... mode (tools)
 
     add_log_arguments(p)
@@ -63,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     from estimatord.config import ConfigError, load_config, report_config_error
 
     try:
-        cfg = load_config(args.config)
+        cfg = load_config(args.config, calibration=args.calibration)
     except ConfigError as exc:
         return report_config_error(exc, "estimatord replay")
     est_settings = cfg.estimator
@@ -91,7 +93,12 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
     estimator = Estimator(cfg.vehicle, est_settings, cfg.supervisor, cfg.output, table.available)
-    tg, xg = resample(table.t, table.x, 1.0 / estimator.dt)
+    x = table.x
+    if cfg.calibration is not None:  # a table has no input mapping: its columns get the corrections
+        from estimatord.calibration.table import correct_signals
+
+        x = correct_signals(x, cfg.calibration)
+    tg, xg = resample(table.t, x, 1.0 / estimator.dt)
     out = estimator.run(xg)
     try:
         write_estimates_csv(args.out, tg, out)

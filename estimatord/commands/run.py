@@ -39,6 +39,10 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--config", "-c", default=None, help="configuration YAML (default: the embedded reference)"
     )
+    p.add_argument(
+        "--calibration", type=Path, default=None,
+        help="calibration file to apply (overrides the configuration's calibration:)",
+    )
     p.add_argument("--state-file", type=Path, default=None, help="learned-state file (overrides state.path)")
     p.add_argument(
         "--state-key",
@@ -72,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
         args.config,
         opts,
         state_key_file=args.state_key,
+        calibration=args.calibration,
         log_format=args.log_format,
         log_level=args.log_level,
         channel=args.channel,
@@ -87,6 +92,7 @@ def main_run(
     channel: str | None = None,
     interface: str | None = None,
     state_key_file: Path | None = None,
+    calibration: Path | None = None,
 ) -> int:
     """``estimatord run``: validate the configuration, then run until a signal. Returns the exit status."""
     # Late imports: the CLI imports every command's parser; only `run` needs these.
@@ -97,7 +103,7 @@ def main_run(
     from estimatord.logging_setup import configure_logging, get_logger
 
     try:
-        config = load_config(config_path)
+        config = load_config(config_path, calibration=calibration)
     except ConfigError as exc:
         # The same messages as check-config, on stderr (journald records them).
         return report_config_error(exc, "estimatord run", status=EXIT_CONFIG)
@@ -107,6 +113,10 @@ def main_run(
     log = get_logger("estimatord.daemon")
     for w in config.warnings:
         log.warning("config_warning", warning=w)
+    if config.calibration is not None:
+        log.info("calibration_in_use", path=config.calibration.source,
+                 fingerprint=config.calibration.fingerprint, calibrated_fingerprint=config.fingerprint(),
+                 **{k: round(p.value, 6) for k, p in config.calibration.params.items()})
     opts = options or DaemonOptions()
     key_file = state_key_file or (Path(config.state.hmac_key_file) if config.state.hmac_key_file else None)
     if key_file is not None:

@@ -179,6 +179,10 @@ class Daemon:
                 method=self.config.estimator.method,
                 inputs_not_mapped=self.config.disabled_inputs(),
             )
+            cal = self.config.calibration
+            if cal is not None:
+                self.log.info("calibration_in_use", path=cal.source, made_for=cal.fingerprint,
+                              **{k: round(p.value, 6) for k, p in cal.params.items()})
             self.notifier.status("starting: restoring state, warming up")
             self.restore_state()
             warm = await run_unless_stopped(self.warm_up, self._stop, "estimatord-warmup")

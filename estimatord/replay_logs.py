@@ -277,13 +277,9 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     if not args.out:
         print("estimatord replay: --out is required (the estimates CSV; a folder for several logs)", file=err)
         return EXIT_USAGE
-    from estimatord.config import ConfigError, load_config, report_config_error
-
-    try:
-        # Validate once here, so a bad configuration is one message, not N.
-        load_config(args.config, calibration=getattr(args, "calibration", None))
-    except ConfigError as exc:
-        return report_config_error(exc, "estimatord replay", status=EXIT_USAGE, stream=err)
+    bad_config = _config_problem(args, err)
+    if bad_config is not None:
+        return bad_config
     logs, unusable = _expand_logs(args.logs)
     if unusable:
         for problem in unusable:
@@ -307,8 +303,7 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     bar = ProgressBar(len(logs), [max(p.stat().st_size, 1) for p in logs], err, show)
     config_path = str(args.config) if args.config is not None else None
     method = getattr(args, "estimator", None)
-    cal = getattr(args, "calibration", None)
-    cal_path = str(cal) if cal is not None else None
+    cal_path = str(args.calibration) if getattr(args, "calibration", None) else None
 
     wall0 = time.perf_counter()
     results: list[FileResult | None] = [None] * len(logs)
@@ -331,10 +326,8 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
         queue = ctx.Queue()
         with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker, initargs=(queue,)) as pool:
             futs: dict[Future[FileResult], int] = {
-                pool.submit(
-                    replay_file, i, str(p), config_path, csvs[i], report_dir, None, method, max_gap_s,
-                    cal_path,
-                ): i
+                pool.submit(replay_file, i, str(p), config_path, csvs[i], report_dir, None, method,
+                            max_gap_s, cal_path): i
                 for i, p in enumerate(logs)
             }
             pending = set(futs)
@@ -351,6 +344,17 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     final = [r for r in results if r is not None]
     errors = report_and_summary(final, report_dir, wall, jobs, out, err)
     return EXIT_LOG_ERROR if errors else EXIT_OK
+
+
+def _config_problem(args: argparse.Namespace, err: TextIO) -> int | None:
+    """Validate once before the logs, so a bad configuration is one message, not N; its exit status."""
+    from estimatord.config import ConfigError, load_config, report_config_error
+
+    try:
+        load_config(args.config, calibration=getattr(args, "calibration", None))
+    except ConfigError as exc:
+        return report_config_error(exc, "estimatord replay", status=EXIT_USAGE, stream=err)
+    return None
 
 
 def _expand_logs(args: list[str]) -> tuple[list[Path], list[str]]:

@@ -45,6 +45,8 @@ def add_parser(sub: Any) -> None:
     a.add_argument("--calibrated", action="store_true",
                    help="calibrate on a tuning drive of known mass, evaluate elsewhere "
                    "(sim/bench_calibrated.py)")
+    a.add_argument("--calibration", metavar="FILE", default=None,
+                   help="apply this calibration file (made for the reference configuration) to every drive")
     a.set_defaults(func=run)
 
 
@@ -61,9 +63,17 @@ def run(args: argparse.Namespace) -> int:
         print(f"\r  {k}/{n} {unit.scenario} seed {unit.seed} b={unit.b_pct:g} {unit.errors}      ",
               end="", file=sys.stderr, flush=True)
 
+    calibration = None
+    if args.calibration:
+        from estimatord.config import ConfigError, load_config, report_config_error
+
+        try:  # the bench simulates the reference vehicle: the file must be made for it
+            calibration = load_config(None, calibration=args.calibration).calibration
+        except ConfigError as exc:
+            return report_config_error(exc, "estimatord bench")
     try:
         outcome = run_bench(plan, seed_sets, workers=args.workers, overrides=overrides,
-                            progress=progress if sys.stderr.isatty() else None)
+                            progress=progress if sys.stderr.isatty() else None, calibration=calibration)
     except (ValueError, TypeError) as exc:
         print(f"estimatord bench: {exc}", file=sys.stderr)
         return 2

@@ -113,10 +113,6 @@ def main_run(
     log = get_logger("estimatord.daemon")
     for w in config.warnings:
         log.warning("config_warning", warning=w)
-    if config.calibration is not None:
-        log.info("calibration_in_use", path=config.calibration.source,
-                 fingerprint=config.calibration.fingerprint, calibrated_fingerprint=config.fingerprint(),
-                 **{k: round(p.value, 6) for k, p in config.calibration.params.items()})
     opts = options or DaemonOptions()
     key_file = state_key_file or (Path(config.state.hmac_key_file) if config.state.hmac_key_file else None)
     if key_file is not None:

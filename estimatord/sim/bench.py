@@ -88,6 +88,7 @@ class Unit:
     settle_s: float
     estimators: tuple[str, ...]
     overrides: tuple[tuple[str, str, Any], ...] = ()
+    calibration: Any = None  # a Calibration applied to every drive (``bench --calibration FILE``)
 
 
 @dataclass
@@ -142,6 +143,10 @@ def run_unit(unit: Unit) -> UnitResult:
     t0 = time.perf_counter()
     config = reference_config()
     veh = stated_accuracy(estimator_vehicle(config), unit.b_pct)
+    if unit.calibration is not None:
+        from estimatord.config.calibration import calibrated_vehicle
+
+        veh = calibrated_vehicle(estimator_vehicle(config), unit.calibration)
     est_s, sup_s, out_s = apply_overrides(config, unit.overrides)
     base = true_base_mass(veh.mass_kg, unit.seed, unit.scenario)
     runs = [
@@ -154,14 +159,22 @@ def run_unit(unit: Unit) -> UnitResult:
         pair = []
         for r in runs:
             e = Estimator(veh, dataclasses.replace(est_s, method=method), sup_s, out_s, r.available)
-            out = EstimateBuilder().decide(e.run(r.signals))
+            out = EstimateBuilder().decide(e.run(_calibrated_signals(r.signals, unit.calibration)))
             pair.append(run_stats(r.truth, out, r.dt_s, unit.settle_s))
         stats[method] = (pair[0], pair[1])
     return UnitResult(unit, stats, time.perf_counter() - t0)
 
 
+def _calibrated_signals(signals: np.ndarray, calibration: Any) -> np.ndarray:
+    if calibration is None:
+        return signals
+    from estimatord.calibration.table import correct_signals
+
+    return correct_signals(signals, calibration)
+
+
 def plan_units(plan: BenchPlan, seed_sets: Sequence[str] = ("tuning", "evaluation"),
-               overrides: tuple[tuple[str, str, Any], ...] = ()) -> list[Unit]:
+               overrides: tuple[tuple[str, str, Any], ...] = (), calibration: Any = None) -> list[Unit]:
     units: list[Unit] = []
     for seed_set in seed_sets:
         seeds = plan.tuning_seeds if seed_set == "tuning" else plan.evaluation_seeds
@@ -169,10 +182,10 @@ def plan_units(plan: BenchPlan, seed_sets: Sequence[str] = ("tuning", "evaluatio
             for sc in plan.scenarios:
                 for b in plan.torque_scale_errors:
                     units.append(Unit(sc, seed, seed_set, b, "realistic", plan.ballast_kg, plan.duration_s,
-                                      plan.settle_s, plan.estimators, overrides))
+                                      plan.settle_s, plan.estimators, overrides, calibration))
             for sc in plan.clean_scenarios:
                 units.append(Unit(sc, seed, seed_set, 0.0, "clean", plan.ballast_kg, plan.duration_s,
-                                  plan.settle_s, plan.estimators, overrides))
+                                  plan.settle_s, plan.estimators, overrides, calibration))
     return units
 
 
@@ -261,9 +274,9 @@ class BenchOutcome:
 
 def run_bench(plan: BenchPlan, seed_sets: Sequence[str] = ("tuning", "evaluation"),
               workers: int | None = None, overrides: tuple[tuple[str, str, Any], ...] = (),
-              progress: Any = None) -> BenchOutcome:
+              progress: Any = None, calibration: Any = None) -> BenchOutcome:
     t0 = time.perf_counter()
-    units = plan_units(plan, seed_sets, overrides)
+    units = plan_units(plan, seed_sets, overrides, calibration)
     n_workers = workers if workers is not None else max(1, min(len(units), os.cpu_count() or 1))
     results: list[UnitResult] = []
     if n_workers <= 1:

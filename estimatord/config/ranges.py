@@ -18,6 +18,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Final
 
+from estimatord.calibration.file import VALUE_RANGES as _CALIBRATION_VALUES
 from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
 from estimatord.vocab.vehicle import VehicleParams
 
@@ -140,6 +141,12 @@ MAX_GEARS: Final = 12
 VEHICLE_ITEM_RANGES: Final[Mapping[str, Range]] = {
     "gear_ratios": _pos(100.0),
     "gear_equivalent_mass_kg": _nonneg(1e5),
+}
+
+#: The calibration file's parameters (``calibration:``): :mod:`estimatord.calibration.file` refuses a file
+#: with a value outside these (the table lives there: the file is read below the config layer).
+CALIBRATION_RANGES: Final[Mapping[str, Range]] = {
+    name: Range(lo, hi) for name, (lo, hi) in _CALIBRATION_VALUES.items()
 }
 
 SECTION_RANGES: Final[Mapping[str, tuple[type, Mapping[str, Range]]]] = {

@@ -3,7 +3,8 @@
 The drive: urban (stops, braking events, gears 3-5), realistic errors, a 5 % torque scale error, a known
 5 Nm crank offset, the reported braking scaled by 1.3, and a plant whose rolling resistance (0.015) is not
 the configured one (0.012). The per-drive random parts of the torque offset and the accelerometer bias are
-recovered from a second simulation of the same drive with them switched off (same random streams).
+recovered from a second simulation of the same drive with them switched off (same random streams); the
+brake scale's truth is the report's scale over the drive's own true gains (they scatter by event).
 """
 
 from __future__ import annotations
@@ -46,11 +47,15 @@ def drive_and_truth() -> tuple[object, dict[str, float]]:
 
     r = sim(errors)
     r0 = sim(errors.with_(torque_offset_nm=0.0, accel_bias_mps2=0.0))
+    # The true brake gain scatters by event (±15 %): the drive's own truth is its force-weighted mean.
+    braking = r.truth["brake_pressure_bar"] > 1.0
+    gain = r.truth["brake_gain_n_per_bar"][braking] / cfg.vehicle.brake_gain_n_per_bar
+    p2 = r.truth["brake_pressure_bar"][braking] ** 2
     random_offset = float(np.nanmedian(r.signals[:, IN_ENGINE_TORQUE] - r0.signals[:, IN_ENGINE_TORQUE]))
     truth = {
         "torque_offset_nm": OFFSET_NM + random_offset / (1.0 + B_PCT / 100.0),
         "efficiency_product": cfg.vehicle.driveline_efficiency / (1.0 + B_PCT / 100.0),
-        "brake_scale": 1.0 / BRAKE_REPORT_SCALE,
+        "brake_scale": float(np.sum(gain * p2) / np.sum(p2)) / BRAKE_REPORT_SCALE,
         "rolling_resistance": TRUE_CMU,
         "accel_bias_mps2": float(np.nanmedian(r.signals[:, IN_AX] - r0.signals[:, IN_AX])),
     }

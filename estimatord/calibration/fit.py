@@ -194,6 +194,19 @@ def _bias(kin: list[KinematicDrive], slow_std: float) -> Estimate:
     )
 
 
+def _event_std(rows: Rows, resid: np.ndarray, s_b: float) -> float:
+    """Standard error of the brake scale from its scatter between braking events (the true gain differs
+    from one application to the next): each event's own scale from the partial residual, std/√events. With
+    few events the cluster-robust error alone comes out too small."""
+    per_event = []
+    for e in np.unique(rows.event[rows.event >= 0]):
+        sel = rows.event == e
+        xb = rows.x_b[sel]
+        per_event.append(float(np.sum(xb * (resid[sel] + s_b * xb)) / np.sum(xb * xb)))
+    n = len(per_event)
+    return float(np.std(per_event, ddof=1) / math.sqrt(n)) if n >= 2 else math.inf
+
+
 def _slow_std(resid_per_kg: np.ndarray, cluster: np.ndarray) -> float:
     """Batch-means standard error of the residual's mean (m/s²) over SLOW_BLOCK_S blocks."""
     blocks = cluster // max(1, int(SLOW_BLOCK_S / CLUSTER_S))
@@ -239,7 +252,7 @@ def fit(
         ),
         "brake_scale": Estimate(
             val["s_b"],
-            std["s_b"],
+            max(std["s_b"], _event_std(rows, resid, val["s_b"])),
             {
                 **_excitation(rows, brk),
                 "braking_events": len({int(e) for e in rows.event if e >= 0}),

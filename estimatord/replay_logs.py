@@ -156,6 +156,7 @@ def replay_file(
     method: str | None = None,
     max_gap_s: float | None = None,
     max_drop_pct: float = DEFAULT_MAX_DROP_PCT,
+    calibration: str | None = None,
 ) -> FileResult:
     """Replay one log (in a worker process, or in-process for a single file). ``method`` overrides
     ``estimator.method`` (``--estimator``), ``max_gap_s`` the time jump that starts a segment,
@@ -165,7 +166,7 @@ def replay_file(
     from estimatord.pipeline import LIVE_FRAME_STAMP, TickPipeline
 
     wall0 = time.perf_counter()
-    config = load_config(config_path)
+    config = load_config(config_path, calibration=calibration)
     if method is not None and method != config.estimator.method:
         config = dataclasses.replace(config, estimator=dataclasses.replace(config.estimator, method=method))
     pipe = TickPipeline(config)
@@ -279,13 +280,13 @@ def _timed(frames: Any, last_t: list[float]) -> Any:
 # ---------------------------------------------------------------------------------------------------------
 
 
-def _check_config_once(path: str | None, err: TextIO) -> int | None:
+def _check_config_once(path: str | None, err: TextIO, calibration: str | None = None) -> int | None:
     """Validate the configuration once (a bad one is one message, not one per log) and print its warnings
     (e.g. a DBC loaded only leniently or after repairs); the exit status if it is unusable."""
     from estimatord.config import ConfigError, load_config, report_config_error
 
     try:
-        cfg = load_config(path)
+        cfg = load_config(path, calibration=calibration)
     except ConfigError as exc:
         return report_config_error(exc, "estimatord replay", status=EXIT_USAGE, stream=err)
     for warning in cfg.warnings:
@@ -304,7 +305,7 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     if not args.out:
         print("estimatord replay: --out is required (the estimates CSV; a folder for several logs)", file=err)
         return EXIT_USAGE
-    config_problem = _check_config_once(args.config, err)
+    config_problem = _check_config_once(args.config, err, getattr(args, "calibration", None))
     if config_problem is not None:
         return config_problem
     logs, unusable = _expand_logs(args.logs)
@@ -329,9 +330,11 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     show = args.progress == "always" or (args.progress == "auto" and err.isatty())
     bar = ProgressBar(len(logs), [max(p.stat().st_size, 1) for p in logs], err, show)
     config_path = str(args.config) if args.config is not None else None
-    # replay_file's options after on_progress: --estimator, --max-gap-s, --max-drop-pct (0..100, argparse)
+    # replay_file's options after on_progress: --estimator, --max-gap-s, --max-drop-pct (0..100, argparse),
+    # --calibration
     max_drop_pct = getattr(args, "max_drop_pct", DEFAULT_MAX_DROP_PCT)
-    options = (getattr(args, "estimator", None), max_gap_s, max_drop_pct)
+    cal_path = str(args.calibration) if getattr(args, "calibration", None) else None
+    options = (getattr(args, "estimator", None), max_gap_s, max_drop_pct, cal_path)
 
     wall0 = time.perf_counter()
     results: list[FileResult | None] = [None] * len(logs)

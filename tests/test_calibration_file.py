@@ -119,7 +119,7 @@ def test_signals_table_gets_the_same_corrections(tmp_path: Path) -> None:
 def test_config_key_and_check_config(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     fp = load_config(None).fingerprint()
     cfg_path = _config_with(tmp_path, _doc(fp))
-    rc = check_config.run(argparse.Namespace(file=str(cfg_path), calibration=None, quiet=False))
+    rc = check_config.run(argparse.Namespace(file=str(cfg_path), calibration=None, quiet=False, log=None))
     out = capsys.readouterr().out
     assert rc == 0 and "calibration: " in out and "torque_scale 0.95" in out
 

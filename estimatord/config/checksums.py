@@ -1,5 +1,7 @@
 """Checksum layout rules: which data IDs and signal positions each scheme needs (:class:`ChecksumConfig`).
 
+The generic ``crc`` scheme and the named presets are checked in :mod:`estimatord.config.checksum_crc`.
+
 E2E profile 2 puts an 8-bit CRC in byte 0 and the counter in the low nibble of byte 1, with one data ID per
 counter value; profile 5 puts a 16-bit CRC in bytes 0-1 and needs one data ID; the byte checksums (xor8,
 sum8-complement) fill one whole byte anywhere, over the payload or over the signals they ``cover``.
@@ -10,12 +12,14 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any, Final
 
+from estimatord.config.checksum_crc import CRC_KEYS, build_crc, build_preset
 from estimatord.config.coerce import MISSING, excerpt
 from estimatord.config.context import LoadContext
 from estimatord.config.schema import CHECKSUM_SCHEMES, ChecksumConfig
+from estimatord.io.checksum_presets import PRESETS
 from estimatord.io.dbc import Message, Signal, suggest
 
-_KEYS: Final = ["signal", "scheme", "data_id", "data_ids", "covers"]
+_KEYS: Final = ["signal", "scheme", "data_id", "data_ids", "covers", *CRC_KEYS]
 _MIN_LENGTH: Final = {"e2e-profile2": 2, "e2e-profile5": 4}
 """Shortest payload (bytes) a scheme fits in; the byte checksums need 2."""
 
@@ -32,13 +36,25 @@ def build_checksum(ctx: LoadContext, msg: Message, raw: Any, key: str, counter: 
     scheme = raw.get("scheme")
     if scheme not in CHECKSUM_SCHEMES:
         close = suggest(scheme, CHECKSUM_SCHEMES) if isinstance(scheme, str) else ""
-        ctx.err(f"{key}.scheme", f"unknown scheme {excerpt(scheme)}{close}")
+        known = ", ".join(CHECKSUM_SCHEMES)
+        ctx.err(f"{key}.scheme", f"unknown scheme {excerpt(scheme)}{close}; the known schemes: {known}")
         return MISSING
     if sig is None:
+        return MISSING
+    if scheme in PRESETS:
+        return build_preset(ctx, msg, sig, scheme, raw, key)
+    misplaced = [k for k in CRC_KEYS if k in raw] if scheme != "crc" else []
+    if misplaced:
+        ctx.err(key, f"{', '.join(misplaced)}: only for scheme crc")
         return MISSING
     ids = _data_ids(ctx, raw, key)
     if ids is None:
         return MISSING
+    if scheme == "crc":
+        if "covers" in raw:
+            ctx.err(f"{key}.covers", "scheme crc covers payload bytes (bytes), not signals")
+            return MISSING
+        return build_crc(ctx, msg, sig, raw, ids, key, counter)
     if scheme == "e2e-profile2":
         ids = _check_profile2(ctx, msg, sig, ids, key, counter)
     elif scheme == "e2e-profile5":

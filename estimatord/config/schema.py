@@ -15,6 +15,8 @@ from typing import Final
 import cantools
 import numpy as np
 
+from estimatord.io.checksum_presets import PRESETS
+from estimatord.io.crc import CrcParams
 from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
 from estimatord.vocab.types import INPUT_INDEX, INPUT_NAMES, N_INPUTS
 from estimatord.vocab.vehicle import VehicleParams
@@ -31,8 +33,16 @@ OUTPUT_CYCLE_MS: Final = (5.0, 1000.0)
 LOG_FORMATS: Final = ("auto", "json", "console")
 LOG_LEVELS: Final = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
 
-CHECKSUM_SCHEMES: Final[tuple[str, ...]] = ("e2e-profile2", "e2e-profile5", "xor8", "sum8-complement")
-"""Checksum schemes the codec implements (see :mod:`estimatord.io.e2e`)."""
+CHECKSUM_SCHEMES: Final[tuple[str, ...]] = (
+    "e2e-profile2",
+    "e2e-profile5",
+    "xor8",
+    "sum8-complement",
+    "crc",
+    *PRESETS,
+)
+"""Checksum schemes the codec implements: :mod:`estimatord.io.e2e`, the generic ``crc``
+(:mod:`estimatord.io.crc`) and the carmakers' presets (:mod:`estimatord.io.checksum_presets`)."""
 
 
 @dataclass(frozen=True)
@@ -107,8 +117,11 @@ class CounterConfig:
 class ChecksumConfig:
     signal: str
     scheme: str  # one of CHECKSUM_SCHEMES
-    data_ids: tuple[int, ...] = ()  # profile 2: 16 (one per counter value); profile 5: 1
+    data_ids: tuple[int, ...] = ()  # profile 2: 16 (one per counter value); profile 5: 1; crc: 0, 1 or 2^bits
     covers: tuple[str, ...] = ()  # byte checksums only: computed over these signals instead of the bytes
+    crc: CrcParams | None = None  # the generic crc scheme's parameters
+    byte_indices: tuple[int, ...] = ()  # crc: the payload bytes it runs over, in that order
+    data_id_first: bool = False  # crc: the data ID before the bytes (else after)
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ import can
 import cantools
 
 from estimatord.config import Config, MessageSpec
-from estimatord.io.e2e import Checksum
+from estimatord.io.frame_checksum import FrameCheck
 from estimatord.io.message_layout import checksum_for
 
 MAX_BAD_COUNTER: Final = 5
@@ -56,7 +56,7 @@ class RxState:
 
     spec: MessageSpec
     db_msg: cantools.database.can.Message
-    checksum: Checksum | None
+    checksum: FrameCheck | None
     checksum_signal: str | None
     counter_signal: str | None
     counter_mod: int

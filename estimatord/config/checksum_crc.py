@@ -26,10 +26,6 @@ CRC_KEYS: Final = ("width", "poly", "init", "xor_out", "reflect_in", "reflect_ou
 _DATA_ID_AT: Final = ("end", "start")
 
 
-def signal_field(sig: Signal) -> BitField:
-    return BitField(sig.start, sig.length, sig.byte_order == "little_endian")
-
-
 def build_preset(
     ctx: LoadContext, msg: Message, sig: Signal, scheme: str, raw: Mapping[str, Any], key: str
 ) -> Any:
@@ -39,7 +35,7 @@ def build_preset(
     if extra:
         ctx.err(key, f"preset {scheme} takes only signal and scheme, not {', '.join(map(str, extra))}")
         return MISSING
-    field = signal_field(sig)
+    field = BitField.of(sig)
     if msg.length < preset.min_bytes or not field.fits(msg.length):
         ctx.err(key, f"message {msg.name} is too short ({msg.length} bytes) for {scheme}")
         return MISSING
@@ -65,7 +61,7 @@ def build_crc(
     params = _params(ctx, raw, key)
     if params is None:
         return MISSING
-    field = signal_field(sig)
+    field = BitField.of(sig)
     if sig.is_signed or sig.length != params.width or not field.fits(msg.length):
         ctx.err(f"{key}.signal", f"{sig.name} must be an unsigned {params.width}-bit signal to hold the CRC")
         return MISSING

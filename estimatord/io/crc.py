@@ -13,6 +13,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Final
 
+import cantools
 from crccheck.crc import Crc
 
 CRC_WIDTHS: Final = (8, 16, 32)
@@ -130,6 +131,11 @@ class BitField:
             return frozenset(b // 8 for b in bits)
         lsb_shift = self._lsb_shift(n_bytes)
         return frozenset(n_bytes - 1 - (s // 8) for s in range(lsb_shift, lsb_shift + self.length))
+
+    @classmethod
+    def of(cls, sig: cantools.database.can.Signal) -> BitField:
+        """The bits of a DBC signal."""
+        return cls(sig.start, sig.length, sig.byte_order == "little_endian")
 
     def fits(self, n_bytes: int) -> bool:
         if self.little_endian:

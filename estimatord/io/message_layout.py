@@ -22,10 +22,6 @@ def raw_limits(sig: cantools.database.can.Signal) -> tuple[int, int]:
     return 0, (1 << sig.length) - 1
 
 
-def _field(sig: cantools.database.can.Signal) -> BitField:
-    return BitField(sig.start, sig.length, sig.byte_order == "little_endian")
-
-
 def checksum_for(spec: MessageSpec, msg: cantools.database.can.Message) -> FrameCheck | None:
     """The configured checksum of a message (None: unprotected), placed at its DBC signal's bits."""
     cs = spec.checksum
@@ -33,14 +29,14 @@ def checksum_for(spec: MessageSpec, msg: cantools.database.can.Message) -> Frame
         return None
     sig = msg.get_signal_by_name(cs.signal)
     if cs.scheme in PRESETS:
-        return preset_checksum(cs.scheme, spec.frame_id, spec.dlc, _field(sig))
+        return preset_checksum(cs.scheme, spec.frame_id, spec.dlc, BitField.of(sig))
     if cs.scheme == "crc" and cs.crc is not None:
         width_bytes = cs.crc.width // 8
         ids = [i.to_bytes(width_bytes, "little") for i in cs.data_ids]  # a data ID is fed low byte first
         counter = (
-            _field(msg.get_signal_by_name(spec.counter.signal)) if spec.counter and len(ids) > 1 else None
+            BitField.of(msg.get_signal_by_name(spec.counter.signal)) if spec.counter and len(ids) > 1 else None
         )
         return CrcChecksum(
-            engine(cs.crc), _field(sig), spec.dlc, cs.byte_indices, ids, cs.data_id_first, counter
+            engine(cs.crc), BitField.of(sig), spec.dlc, cs.byte_indices, ids, cs.data_id_first, counter
         )
     return Checksum(cs.scheme, cs.data_ids, sig.start // 8, cs.covers)

@@ -33,9 +33,9 @@ def checksum_for(spec: MessageSpec, msg: cantools.database.can.Message) -> Frame
     if cs.scheme == "crc" and cs.crc is not None:
         width_bytes = cs.crc.width // 8
         ids = [i.to_bytes(width_bytes, "little") for i in cs.data_ids]  # a data ID is fed low byte first
-        counter = (
-            BitField.of(msg.get_signal_by_name(spec.counter.signal)) if spec.counter and len(ids) > 1 else None
-        )
+        counter = None
+        if spec.counter is not None and len(ids) > 1:  # one data ID per counter value
+            counter = BitField.of(msg.get_signal_by_name(spec.counter.signal))
         return CrcChecksum(
             engine(cs.crc), BitField.of(sig), spec.dlc, cs.byte_indices, ids, cs.data_id_first, counter
         )

@@ -34,9 +34,11 @@ def build_checksum(ctx: LoadContext, msg: Message, raw: Any, key: str, counter: 
     ctx.check_keys(raw, _KEYS, key)
     sig = ctx.find_signal(msg, raw.get("signal"), f"{key}.signal")
     scheme = raw.get("scheme")
+    if not isinstance(scheme, str):  # a pasted blob: quoted short, no list (the message stays one line)
+        ctx.err(f"{key}.scheme", f"must be a scheme name (listed in config/README.md), not {excerpt(scheme)}")
+        return MISSING
     if scheme not in CHECKSUM_SCHEMES:
-        close = suggest(scheme, CHECKSUM_SCHEMES) if isinstance(scheme, str) else ""
-        known = ", ".join(CHECKSUM_SCHEMES)
+        close, known = suggest(scheme, CHECKSUM_SCHEMES), ", ".join(CHECKSUM_SCHEMES)
         ctx.err(f"{key}.scheme", f"unknown scheme {excerpt(scheme)}{close}; the known schemes: {known}")
         return MISSING
     if sig is None:

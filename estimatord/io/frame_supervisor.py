@@ -26,7 +26,7 @@ import cantools
 
 from estimatord.config import Config, MessageSpec
 from estimatord.io import j1939
-from estimatord.io.e2e import Checksum
+from estimatord.io.frame_checksum import FrameCheck
 from estimatord.io.message_layout import checksum_for, decoders
 
 MAX_BAD_COUNTER: Final = 5
@@ -76,7 +76,7 @@ class RxState:
     spec: MessageSpec
     db_msg: cantools.database.can.Message
     decoders: tuple[cantools.database.can.Message, ...]  # see message_layout.decoders
-    checksum: Checksum | None
+    checksum: FrameCheck | None
     checksum_signal: str | None
     counter_signal: str | None
     counter_mod: int

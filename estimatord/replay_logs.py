@@ -40,7 +40,7 @@ import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Final, TextIO
+from typing import TYPE_CHECKING, Any, Final, TextIO, cast
 
 import numpy as np
 
@@ -82,6 +82,13 @@ def add_log_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="S",
         help=f"a forward time jump longer than S seconds ends a segment (default {MAX_GAP_S:g})",
+    )
+    p.add_argument(
+        "--engine",
+        choices=("vector", "frame"),
+        default="vector",
+        help="vector: whole logs as columns (fast); frame: frame by frame through the daemon's decoder "
+        "(the reference); the estimates are the same",
     )
     p.add_argument(
         "--progress",
@@ -144,49 +151,48 @@ def replay_file(
     on_progress: Callable[[int, float, float], None] | None = None,
     method: str | None = None,
     max_gap_s: float | None = None,
+    engine: str = "vector",
 ) -> FileResult:
     """Replay one log (in a worker process, or in-process for a single file). ``method`` overrides
-    ``estimator.method`` (``--estimator``), ``max_gap_s`` the time jump that starts a segment."""
+    ``estimator.method`` (``--estimator``), ``max_gap_s`` the time jump that starts a segment, ``engine``
+    the replay: "vector" (columns, :mod:`estimatord.fleet.vector_replay`) or "frame" (frame by frame, the
+    reference)."""
     from estimatord.config import load_config
     from estimatord.io.logs import LogReader
-    from estimatord.pipeline import LIVE_FRAME_STAMP, TickPipeline
+    from estimatord.pipeline import TickPipeline
 
     wall0 = time.perf_counter()
     config = load_config(config_path)
     if method is not None and method != config.estimator.method:
         config = dataclasses.replace(config, estimator=dataclasses.replace(config.estimator, method=method))
     pipe = TickPipeline(config)
-    try:
-        reader = LogReader(log)
-    except (ValueError, OSError, ImportError) as exc:
-        return FileResult(log, None, {"file": log}, error=str(exc))
-
-    prog = reader.progress
-    pipe_t = [0.0]
     if on_progress is None and _progress_queue is not None:
         queue = _progress_queue
 
         def on_progress(i: int, frac: float, driven_s: float) -> None:
             queue.put((i, frac, driven_s))
 
-    def tick_progress(_n: int) -> None:
-        if on_progress is not None:
-            col_t = pipe_t[0]
-            on_progress(index, prog.fraction, col_t)
+    reader: Any
+    if engine == "vector":
+        from estimatord.fleet.vector_replay import replay_log_columns
 
-    res = pipe.replay(
-        _timed(reader, pipe_t),
-        on_progress=tick_progress,
-        stamp=LIVE_FRAME_STAMP,
-        max_gap_s=max_gap_s,
-        position=lambda: reader.position,
-    )
+        try:
+            res, counters, reader = replay_log_columns(pipe, log, max_gap_s)
+        except (ValueError, OSError, ImportError) as exc:
+            return FileResult(log, None, {"file": log}, error=str(exc))
+    else:
+        try:
+            reader = LogReader(log)
+        except (ValueError, OSError, ImportError) as exc:
+            return FileResult(log, None, {"file": log}, error=str(exc))
+        res = _replay_frames(pipe, reader, index, on_progress, max_gap_s)
+        counters = dict(pipe.decoder.counters)
     error = _replay_error(log, res, reader)
     t_rel = res.t_s - res.t_s[0] if len(res.t_s) else res.t_s
     v = np.nan_to_num(res.inputs[:, 0], nan=0.0) if len(res.t_s) else np.empty(0)
     distance = np.cumsum(np.abs(v)) * pipe.dt
     summary: dict[str, Any] = {"file": log, "format": reader.format, "frames": res.frames}
-    summary.update(summarise(t_rel, res.rows, distance, pipe.dt, dict(pipe.decoder.counters)))
+    summary.update(summarise(t_rel, res.rows, distance, pipe.dt, counters))
     summary["t0_log_s"] = float(res.t_s[0]) if len(res.t_s) else None
     summary["segments"] = len(res.segments)
     summary["segment_list"] = segment_summary(res.segments, summary["t0_log_s"] or 0.0)
@@ -212,7 +218,35 @@ def replay_file(
     return FileResult(log, csv_path, summary, error, plots, warnings)
 
 
-def _replay_error(log: str, res: ReplayResult, reader: LogReader) -> str | None:
+def _replay_frames(
+    pipe: Any,
+    reader: LogReader,
+    index: int,
+    on_progress: Callable[[int, float, float], None] | None,
+    max_gap_s: float | None,
+) -> ReplayResult:
+    """The frame-by-frame replay of one log (the reference path), progress reported as it goes."""
+    from estimatord.pipeline import LIVE_FRAME_STAMP
+
+    prog = reader.progress
+    pipe_t = [0.0]
+
+    def tick_progress(_n: int) -> None:
+        if on_progress is not None:
+            col_t = pipe_t[0]
+            on_progress(index, prog.fraction, col_t)
+
+    res = pipe.replay(
+        _timed(reader, pipe_t),
+        on_progress=tick_progress,
+        stamp=LIVE_FRAME_STAMP,
+        max_gap_s=max_gap_s,
+        position=lambda: reader.position,
+    )
+    return cast("ReplayResult", res)
+
+
+def _replay_error(log: str, res: ReplayResult, reader: Any) -> str | None:
     """What made the replay incomplete, naming the file and position; None when it read everything."""
     from estimatord.io.logs import LogFormatError
     from estimatord.replay_collector import ReplayInputError
@@ -305,6 +339,7 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     bar = ProgressBar(len(logs), [max(p.stat().st_size, 1) for p in logs], err, show)
     config_path = str(args.config) if args.config is not None else None
     method = getattr(args, "estimator", None)
+    engine = getattr(args, "engine", "vector")
 
     wall0 = time.perf_counter()
     results: list[FileResult | None] = [None] * len(logs)
@@ -319,6 +354,7 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
                 on_progress=bar.update,
                 method=method,
                 max_gap_s=max_gap_s,
+                engine=engine,
             )
             bar.done += 1
     else:
@@ -327,7 +363,7 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
         with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker, initargs=(queue,)) as pool:
             futs: dict[Future[FileResult], int] = {
                 pool.submit(
-                    replay_file, i, str(p), config_path, csvs[i], report_dir, None, method, max_gap_s
+                    replay_file, i, str(p), config_path, csvs[i], report_dir, None, method, max_gap_s, engine
                 ): i
                 for i, p in enumerate(logs)
             }

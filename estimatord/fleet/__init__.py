@@ -1,0 +1,1 @@
+"""Offline at fleet scale: the vectorised replay, columnar outputs, replay on a Dask cluster."""

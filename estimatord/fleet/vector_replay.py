@@ -1,0 +1,162 @@
+"""The vectorised replay: a log's columns -> the :class:`~estimatord.replay_collector.ReplayResult` the frame
+path (``TickPipeline.replay``) gives for the same frames, bit for bit (``replay --engine vector``).
+
+Per drive segment (:mod:`estimatord.fleet.tick_grid`): frames sorted out by ID as the frame supervisor does
+(error frames, unknown IDs, remote frames, wrong lengths counted), each configured input message decoded for
+all its frames at once (:mod:`estimatord.io.vector_decode`), the inputs' snapshots at every tick, then the
+segment through the estimator (:mod:`estimatord.fleet.tick_runner`). The decoder's counters count the whole
+log, per message as well (``message_counters``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from estimatord.fleet.tick_grid import segment_clock, snapshots, stamp_ticks, tick_seconds
+from estimatord.fleet.tick_runner import run_segment
+from estimatord.io.frame_columns import FrameColumns
+from estimatord.io.frame_supervisor import new_counters
+from estimatord.io.rx import _make_reader
+from estimatord.io.vector_decode import MessageDecoder
+from estimatord.replay_collector import MAX_GAP_S, ReplayResult, Segment
+from estimatord.vocab.estimate import N_ESTIMATE
+from estimatord.vocab.types import N_INPUTS
+
+if TYPE_CHECKING:
+    from estimatord.config import Config
+    from estimatord.pipeline import TickEvent, TickPipeline
+
+
+@dataclass
+class VectorReplay:
+    """The result and the decoder's counters (whole log; ``message_counters`` per message)."""
+
+    result: ReplayResult
+    counters: dict[str, int]
+    message_counters: dict[str, dict[str, int]] = field(default_factory=dict)
+
+
+def _frame_key(can_id: np.ndarray, extended: np.ndarray) -> np.ndarray:
+    out: np.ndarray = can_id.astype(np.int64) | (extended.astype(np.int64) << 31)
+    return out
+
+
+class ColumnDecoder:
+    """The configured input messages of a configuration, decoded over columns."""
+
+    def __init__(self, config: Config) -> None:
+        readers: dict[str, list[Any]] = {m.name: [] for m in config.input_messages()}
+        self.timeouts = np.full(N_INPUTS, np.inf)
+        for m in config.inputs.values():
+            db_msg = config.database.get_message_by_name(m.message)
+            readers[m.message].append(_make_reader(m, db_msg.get_signal_by_name(m.signal)))
+            self.timeouts[m.index] = config.messages[m.message].timeout_s
+        self.messages = {
+            name: MessageDecoder(config.messages[name], config.database.get_message_by_name(name), tuple(rs))
+            for name, rs in readers.items()
+        }
+        self.keys = {
+            name: int(d.spec.frame_id) | (int(d.spec.is_extended) << 31) for name, d in self.messages.items()
+        }
+        self.counters = new_counters()
+        self.message_counters = {name: new_counters() for name in self.messages}
+
+    def segment_inputs(self, cols: FrameColumns, a: int, b: int, ticks: np.ndarray, n_ticks: int,
+                       dt_us: int) -> np.ndarray:
+        """The snapshots at the segment's ``n_ticks`` ticks of frames ``a:b`` (``ticks``: their stamps)."""
+        err = cols.is_error[a:b]
+        key = _frame_key(cols.can_id[a:b], cols.is_extended[a:b])
+        self.counters["error_frame"] += int(np.count_nonzero(err))
+        known = np.isin(key, np.asarray(list(self.keys.values()), dtype=np.int64)) & ~err
+        self.counters["unknown_id"] += int(np.count_nonzero(~known & ~err))
+        now = tick_seconds(ticks, dt_us)
+        events: list[tuple[int, np.ndarray, np.ndarray]] = []
+        for name, dec in self.messages.items():
+            mine = np.flatnonzero(known & (key == self.keys[name]))
+            mc = self.message_counters[name]
+            remote = cols.is_remote[a:b][mine]
+            self._count(mc, "remote_frame", int(np.count_nonzero(remote)))
+            mine = mine[~remote]
+            right = cols.length[a:b][mine] == dec.spec.dlc
+            self._count(mc, "wrong_dlc", int(np.count_nonzero(~right)))
+            mine = mine[right]
+            got = dec.decode(cols.data[a + mine, : dec.spec.dlc], now[mine])
+            for kind, n in got.counters.items():
+                self._count(mc, kind, n)
+            for index, carries, value in got.inputs:
+                events.append((index, ticks[mine[carries]], value[carries]))
+        return snapshots(n_ticks, dt_us, N_INPUTS, events, self.timeouts)
+
+    def _count(self, mc: dict[str, int], kind: str, n: int) -> None:
+        if n:
+            self.counters[kind] += n
+            mc[kind] += n
+
+
+def replay_columns(pipe: TickPipeline, cols: FrameColumns, max_gap_s: float | None = None) -> VectorReplay:
+    """The whole log's replay through ``pipe`` (fresh), as ``pipe.replay`` of the same frames would give."""
+    gap = MAX_GAP_S if max_gap_s is None else max_gap_s
+    dt_us = round(pipe.dt * 1e6)
+    n = len(cols)
+    decoder = ColumnDecoder(pipe.config)
+    t0 = float(cols.t_s[0]) if n else 0.0
+    us, starts, seg_t0, jumps, behind = segment_clock(cols.t_s, t0, dt_us, round(gap * 1e6))
+    bounds = [*starts.tolist(), n]
+    t_parts, row_parts, in_parts, rest_parts = [], [], [], []
+    events: list[tuple[float, TickEvent]] = []
+    segments: list[Segment] = []
+    rows_done = 0
+    for s in range(len(starts)):
+        a, b = bounds[s], bounds[s + 1]
+        if s:
+            pipe.start_drive()
+        jump = float(jumps[s])
+        reason = "start" if s == 0 else ("gap" if jump > 0 else "backwards")
+        where = cols.position(a)
+        seg = Segment(reason, rows_done, float(seg_t0[s]), jump_s=jump,
+                      position=f"frame {a}" + (f", {where}" if where else ""))
+        ticks = stamp_ticks(us[a:b], dt_us)
+        n_ticks = int(us[b - 1] // dt_us) + 1
+        xs = decoder.segment_inputs(cols, a, b, ticks, n_ticks, dt_us)
+        base = float(seg_t0[s])
+
+        def tick_time(k: Any, base: float = base) -> Any:
+            return base + k * dt_us * 1e-6
+
+        rows, restored = run_segment(pipe, xs, tick_time, events)
+        t_parts.append(tick_time(np.arange(n_ticks)))
+        row_parts.append(rows)
+        in_parts.append(xs)
+        rest_parts.append(restored)
+        seg.frames, seg.ticks, seg.t_end_s = b - a, n_ticks, float(cols.t_s[b - 1])
+        segments.append(seg)
+        rows_done += n_ticks
+    inputs = np.concatenate(in_parts) if in_parts else np.empty((0, N_INPUTS))
+    result = ReplayResult(
+        t_s=np.concatenate(t_parts) if t_parts else np.empty(0),
+        rows=np.concatenate(row_parts) if row_parts else np.empty((0, N_ESTIMATE)),
+        inputs=inputs,
+        restored=np.concatenate(rest_parts) if rest_parts else np.empty(0, dtype=bool),
+        inputs_timed_out=pipe.inputs_timed_out(inputs),
+        frames=n,
+        time_backwards=int(behind),
+        events=events,
+        segments=segments,
+        error=cols.error,
+    )
+    return VectorReplay(result, decoder.counters, decoder.message_counters)
+
+
+def replay_log_columns(
+    pipe: TickPipeline, log: str, max_gap_s: float | None = None
+) -> tuple[ReplayResult, dict[str, int], FrameColumns]:
+    """One log file read into columns and replayed: (result, the decoder's counters, the columns: format,
+    skipped lines). Raises as :func:`estimatord.io.frame_columns.read_columns` does."""
+    from estimatord.io.frame_columns import read_columns
+
+    cols = read_columns(log, MAX_GAP_S if max_gap_s is None else max_gap_s)
+    got = replay_columns(pipe, cols, max_gap_s)
+    return got.result, dict(got.counters), cols

@@ -1,0 +1,212 @@
+"""candump ``-L`` text (``(1600000000.123456) can0 123#DEADBEEF``) parsed over the whole buffer at once.
+
+One jitted pass over the file's bytes writes the columns (:class:`~estimatord.io.frame_columns.FrameColumns`)
+for the lines of the plain shape python-can's ``CanutilsLogReader`` reads: timestamp in parentheses, channel,
+``ID#hex`` (``ID#R[dlc]`` remote, ``ID##Fhex`` CAN FD), an optional ``R``/``T`` direction; blank lines
+skipped. The same numbers as python-can's: an ID of more than 3 hex digits is extended, an ID with the error
+and bus-error flags is an error frame, and the timestamp is the double nearest to its decimal text (an
+integer mantissa divided by a power of ten, both exact, is correctly rounded as ``float()`` is).
+
+Anything else (a line of another shape, a last line without a line end, a byte that is not ASCII, a
+timestamp of more than 15 digits) makes :func:`read_candump_columns` return None: the caller then reads the
+file through the strict frame reader, whose rules and error messages stay the only ones.
+"""
+
+from __future__ import annotations
+
+import gzip
+import zlib
+from pathlib import Path
+from typing import Final
+
+import numpy as np
+from numba import njit
+
+from estimatord.io.frame_columns import MAX_PAYLOAD, FrameColumns, empty_columns
+
+# python-can's can/io/canutils.py (CAN_ERR_FLAG, CAN_ERR_BUSERROR): an error frame in candump's ID field.
+_CAN_ERR_FLAG: Final = 0x20000000
+_CAN_ERR_BUSERROR: Final = 0x00000080
+_POW10: Final = np.array([10.0**k for k in range(23)])  # exact doubles up to 1e22
+
+
+@njit(cache=True)
+def _hex(c: int) -> int:
+    if 48 <= c <= 57:
+        return c - 48
+    if 97 <= c <= 102:
+        return c - 87
+    if 65 <= c <= 70:
+        return c - 55
+    return -1
+
+
+@njit(cache=True)
+def _skip_spaces(buf: np.ndarray, i: int, end: int) -> int:
+    while i < end and (buf[i] == 32 or buf[i] == 9):
+        i += 1
+    return i
+
+
+@njit(cache=True)
+def _timestamp(buf: np.ndarray, i: int, end: int, pow10: np.ndarray) -> tuple[float, int]:
+    """``(digits[.digits])`` at ``i``: (value, index after it), index -1 when it is not one."""
+    if i >= end or buf[i] != 40:
+        return 0.0, -1
+    i += 1
+    mant = 0
+    digits = 0
+    frac = -1
+    while i < end and buf[i] != 41:
+        c = buf[i]
+        if c == 46 and frac < 0:
+            frac = 0
+        elif 48 <= c <= 57:
+            mant = mant * 10 + (c - 48)
+            digits += 1
+            if frac >= 0:
+                frac += 1
+        else:
+            return 0.0, -1
+        i += 1
+    if i >= end or digits == 0 or digits > 15 or frac == 0:
+        return 0.0, -1
+    value = mant / pow10[frac] if frac > 0 else float(mant)
+    return value, i + 1
+
+
+@njit(cache=True)
+def _frame(buf: np.ndarray, i: int, end: int, k: int, ids: np.ndarray, flags: np.ndarray,
+           length: np.ndarray, data: np.ndarray) -> bool:
+    """``ID#...`` from ``i`` to ``end`` into row ``k``; False when it is not of the plain shape."""
+    can_id = 0
+    nid = 0
+    while i < end and buf[i] != 35:
+        h = _hex(buf[i])
+        if h < 0 or nid == 8:
+            return False
+        can_id = can_id * 16 + h
+        nid += 1
+        i += 1
+    if nid == 0 or i >= end:
+        return False
+    i += 1  # '#'
+    f = 1 if nid > 3 else 0
+    if i < end and buf[i] == 35:  # CAN FD: '#' and one flags digit
+        if i + 1 >= end or _hex(buf[i + 1]) < 0 or _hex(buf[i + 1]) > 9:
+            return False
+        i += 2
+    if i < end and (buf[i] == 82 or buf[i] == 114):  # remote frame, optional decimal dlc
+        f |= 4
+        i += 1
+        while i < end:
+            if not 48 <= buf[i] <= 57:
+                return False
+            i += 1
+        n = 0
+    else:
+        if (end - i) % 2 or (end - i) // 2 > 64:
+            return False
+        n = (end - i) // 2
+        for j in range(n):
+            hi = _hex(buf[i + 2 * j])
+            lo = _hex(buf[i + 2 * j + 1])
+            if hi < 0 or lo < 0:
+                return False
+            data[k, j] = hi * 16 + lo
+    if can_id & 0x20000000 and can_id & 0x80:
+        f = 2 | 1  # python-can's error-frame Message: extended by default, ID 0
+        can_id = 0
+        n = 0
+        data[k, :] = 0
+    ids[k] = can_id & 0x1FFFFFFF
+    flags[k] = f
+    length[k] = n
+    return True
+
+
+@njit(cache=True)
+def _parse(buf: np.ndarray, pow10: np.ndarray, ts: np.ndarray, ids: np.ndarray, flags: np.ndarray,
+           length: np.ndarray, data: np.ndarray, lines: np.ndarray) -> tuple[int, int]:
+    """(frames, 0) for a file of plain lines; (frames so far, 1-based line) at the first other line."""
+    n_buf = buf.shape[0]
+    pos = 0
+    line = 0
+    k = 0
+    while pos < n_buf:
+        line += 1
+        nl = pos
+        while nl < n_buf and buf[nl] != 10:
+            if buf[nl] > 126:
+                return k, line
+            nl += 1
+        if nl == n_buf:
+            return k, line  # no line end: the frame reader's rules for a last line apply
+        end = nl
+        while end > pos and (buf[end - 1] == 13 or buf[end - 1] == 32 or buf[end - 1] == 9):
+            end -= 1
+        i = _skip_spaces(buf, pos, end)
+        pos = nl + 1
+        if i == end:
+            continue
+        # An optional trailing " R" / " T" (direction).
+        if end - i > 2 and buf[end - 2] == 32 and _direction(buf[end - 1]):
+            end = _skip_spaces_back(buf, end - 2, i)
+        t, i = _timestamp(buf, i, end, pow10)
+        if i < 0 or i >= end or buf[i] != 32:
+            return k, line
+        i = _skip_spaces(buf, i, end)
+        while i < end and buf[i] != 32 and buf[i] != 9:  # channel
+            i += 1
+        j = _skip_spaces(buf, i, end)
+        if j == i or j >= end:
+            return k, line
+        if not _frame(buf, j, end, k, ids, flags, length, data):
+            return k, line
+        ts[k] = t
+        lines[k] = line
+        k += 1
+    return k, 0
+
+
+@njit(cache=True)
+def _direction(c: int) -> bool:
+    return c == 82 or c == 84 or c == 114 or c == 116
+
+
+@njit(cache=True)
+def _skip_spaces_back(buf: np.ndarray, end: int, start: int) -> int:
+    while end > start and (buf[end - 1] == 32 or buf[end - 1] == 9):
+        end -= 1
+    return end
+
+
+def read_candump_columns(path: Path, gz: bool) -> FrameColumns | None:
+    """The frames of a candump file as columns, or None where the file needs the frame reader."""
+    try:
+        raw = path.read_bytes()
+        if gz:
+            raw = gzip.decompress(raw)
+    except (OSError, EOFError, zlib.error):
+        return None  # the frame reader says where and why
+    buf = np.frombuffer(raw, dtype=np.uint8)
+    n_max = int(np.count_nonzero(buf == 10))
+    cols = empty_columns(n_max, "candump")
+    flags = np.zeros(n_max, dtype=np.uint8)
+    lines = np.zeros(n_max, dtype=np.int64)
+    n, bad_line = _parse(buf, _POW10, cols.t_s, cols.can_id, flags, cols.length, cols.data, lines)
+    if bad_line or n == 0:
+        return None
+    _truncate(cols, n)
+    cols.is_extended[:] = (flags[:n] & 1) != 0
+    cols.is_error[:] = (flags[:n] & 2) != 0
+    cols.is_remote[:] = (flags[:n] & 4) != 0
+    line_of = lines[:n]
+    cols.position_of = lambda frame: f"line {int(line_of[frame])}"
+    assert cols.data.shape[1] == MAX_PAYLOAD
+    return cols
+
+
+def _truncate(cols: FrameColumns, n: int) -> None:
+    for name in ("t_s", "can_id", "is_extended", "is_error", "is_remote", "length", "data"):
+        setattr(cols, name, getattr(cols, name)[:n])

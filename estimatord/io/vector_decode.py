@@ -1,0 +1,239 @@
+"""One configured input message decoded for all its frames at once (the vectorised replay).
+
+The DBC's model (cantools) gives each signal's start bit, length, byte order and sign; the raw values of all
+frames come out of the payload array by shifts and masks (:func:`signal_raw`), one-level multiplexing by
+the multiplexer's value. Then the rules of the frame path, in its order and with its counters
+(:mod:`estimatord.io.frame_supervisor`, :mod:`estimatord.io.rx`): checksum over the payload, decode (an
+unknown multiplexer value is a ``decode_error``, as cantools raises), checksum over signals, alive counter
+(:mod:`estimatord.io.vector_checks`), then per mapped signal "not available", quality, enum map, the DBC's
+and the configuration's ranges.
+
+A signal this module cannot take apart with integer arithmetic (a float signal, one spread over more than
+eight bytes, an unsigned 64-bit one) or a message with nested multiplexing is decoded by cantools frame by
+frame: slower, the same values.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import cantools
+import numpy as np
+
+from estimatord.config import MessageSpec
+from estimatord.io.e2e import Checksum
+from estimatord.io.frame_supervisor import new_counters
+from estimatord.io.message_layout import checksum_for
+from estimatord.io.vector_checks import check_counters, covered_ok, payload_ok
+
+
+def _bits_span(sig: cantools.database.can.Signal) -> tuple[int, int, int] | None:
+    """(first byte, bytes, right shift) of the signal inside the integer made of those bytes (little endian
+    bytes for Intel, big endian for Motorola); None when it does not fit 64 bits."""
+    if sig.byte_order == "little_endian":
+        b0, b1 = sig.start // 8, (sig.start + sig.length - 1) // 8
+        shift = sig.start - 8 * b0
+    else:
+        msb = 8 * (sig.start // 8) + 7 - sig.start % 8  # bit index counted from byte 0's MSB
+        lsb = msb + sig.length - 1
+        b0, b1 = msb // 8, lsb // 8
+        shift = 8 * (b1 - b0 + 1) - 1 - (lsb - 8 * b0)
+    nb = b1 - b0 + 1
+    return (b0, nb, shift) if nb <= 8 else None
+
+
+def vectorisable(sig: cantools.database.can.Signal) -> bool:
+    """Integer arithmetic gives this signal's raw values (see the module docstring)."""
+    return not sig.is_float and _bits_span(sig) is not None and (sig.is_signed or sig.length < 64)
+
+
+def signal_raw(data: np.ndarray, sig: cantools.database.can.Signal) -> np.ndarray:
+    """int64[N]: the raw value of ``sig`` in each payload row of ``data`` (uint8[N, >= the signal's end])."""
+    span = _bits_span(sig)
+    assert span is not None and vectorisable(sig)
+    b0, nb, shift = span
+    word = np.zeros(len(data), dtype=np.uint64)
+    little = sig.byte_order == "little_endian"
+    for j in range(nb):
+        k = j if little else nb - 1 - j
+        word |= data[:, b0 + j].astype(np.uint64) << np.uint64(8 * k)
+    word >>= np.uint64(shift)
+    n = sig.length
+    if n < 64:
+        word &= np.uint64((1 << n) - 1)
+    if not sig.is_signed:
+        return word.astype(np.int64)
+    up = np.uint64(64 - n)
+    out: np.ndarray = (word << up).view(np.int64) >> np.int64(64 - n)
+    return out
+
+
+@dataclass
+class MessageDecode:
+    """What decoding one message's frames gave: ``accepted`` over the frames; per mapped input, the
+    accepted frames that carry its signal and the value each gives (NaN: not valid)."""
+
+    accepted: np.ndarray  # bool[N]
+    inputs: list[tuple[int, np.ndarray, np.ndarray]]  # (input index, bool[N] carries, float64[N] value)
+    counters: dict[str, int]
+
+
+class MessageDecoder:
+    """The frames of one configured input message (``readers``: rx's ``_SignalReader`` for its inputs)."""
+
+    def __init__(self, spec: MessageSpec, db_msg: cantools.database.can.Message, readers: tuple[Any, ...]):
+        self.spec = spec
+        self.db_msg = db_msg
+        self.readers = readers
+        self.checksum: Checksum | None = checksum_for(spec, db_msg)
+        self.mux = _one_level_mux(db_msg)
+        self.per_frame = (db_msg.is_multiplexed() and self.mux is None) or not all(
+            vectorisable(s) for s in db_msg.signals
+        )
+        needed = {r.signal for r in readers} | {r.quality_signal for r in readers if r.quality_signal}
+        if spec.counter is not None:
+            needed.add(spec.counter.signal)
+        if self.checksum is not None and self.checksum.covers:
+            needed.update(self.checksum.covers)
+            needed.add(spec.checksum.signal if spec.checksum else "")
+        self.needed = sorted(n for n in needed if n)
+
+    def decode(self, payloads: np.ndarray, now: np.ndarray) -> MessageDecode:
+        """``payloads``: uint8[N, dlc] of the frames of the right length, in order; ``now``: their arrival
+        times (the drive segment's clock)."""
+        counters = new_counters()
+        n = len(payloads)
+        ok = np.ones(n, dtype=bool)
+        cs = self.checksum
+        if cs is not None and not cs.covers:
+            ok &= payload_ok(cs, payloads)
+        raw, carried, decoded = self._raw(payloads, ok)
+        counters["decode_error"] += int(np.count_nonzero(ok & ~decoded))
+        counters["bad_checksum"] += int(np.count_nonzero(~ok))
+        ok &= decoded
+        if cs is not None and cs.covers and self.spec.checksum is not None:
+            good = covered_ok(cs, raw, raw[self.spec.checksum.signal])
+            counters["bad_checksum"] += int(np.count_nonzero(ok & ~good))
+            ok &= good
+        if self.spec.counter is not None:
+            idx = np.flatnonzero(ok)
+            c = self.spec.counter
+            passed, kinds = check_counters(
+                raw[c.signal][idx], now[idx], self.spec.timeout_s, c.max + 1, c.max_lost
+            )
+            ok[idx[~passed]] = False
+            for kind, count in kinds.items():
+                counters[kind] += count
+        counters["rx"] += int(np.count_nonzero(ok))
+        inputs = [self._convert(r, raw, carried, ok, counters) for r in self.readers]
+        return MessageDecode(ok, inputs, counters)
+
+    def _raw(
+        self, payloads: np.ndarray, ok: np.ndarray
+    ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]:
+        """Raw values of the needed signals (0 where not carried), which frames carry each, which decoded."""
+        n = len(payloads)
+        if self.per_frame:
+            return self._raw_per_frame(payloads, ok)
+        raw = {name: signal_raw(payloads, self.db_msg.get_signal_by_name(name)) for name in self.needed}
+        everywhere = np.ones(n, dtype=bool)
+        carried = dict.fromkeys(self.needed, everywhere)
+        decoded = everywhere
+        if self.mux is not None:
+            selector, known = self.mux
+            value = signal_raw(payloads, selector)
+            decoded = np.isin(value, np.asarray(sorted(known), dtype=np.int64))
+            for name in self.needed:
+                ids = self.db_msg.get_signal_by_name(name).multiplexer_ids
+                if ids is not None:
+                    carried[name] = np.isin(value, np.asarray(ids, dtype=np.int64))
+        return raw, carried, decoded
+
+    def _raw_per_frame(
+        self, payloads: np.ndarray, ok: np.ndarray
+    ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray], np.ndarray]:
+        n = len(payloads)
+        raw = {name: np.zeros(n) for name in self.needed}
+        carried = {name: np.zeros(n, dtype=bool) for name in self.needed}
+        decoded = np.zeros(n, dtype=bool)
+        for i in np.flatnonzero(ok):
+            try:
+                values: Any = self.db_msg.decode(
+                    bytes(payloads[i]), decode_choices=False, scaling=False, decode_containers=False
+                )
+            except Exception:  # as frame_supervisor: cantools raises several kinds on odd payloads
+                continue
+            decoded[i] = True
+            for name in self.needed:
+                if name in values:
+                    raw[name][i] = values[name]
+                    carried[name][i] = True
+        if all(not self.db_msg.get_signal_by_name(nm).is_float for nm in self.needed):
+            raw = {k: v.astype(np.int64) for k, v in raw.items()}
+        return raw, carried, decoded
+
+    @staticmethod
+    def _convert(
+        r: Any, raw: dict[str, np.ndarray], carried: dict[str, np.ndarray], ok: np.ndarray,
+        counters: dict[str, int],
+    ) -> tuple[int, np.ndarray, np.ndarray]:
+        """rx's ``InputDecoder._convert`` over arrays: the first failed check decides the counter."""
+        x = raw[r.signal]
+        carries = ok & carried[r.signal]
+        bad = np.zeros(len(x), dtype=bool)
+
+        def fail(mask: np.ndarray, kind: str) -> None:
+            new = mask & ~bad & carries
+            counters[kind] += int(np.count_nonzero(new))
+            bad[new] = True
+
+        if r.na:
+            fail(np.isin(x, np.asarray(sorted(r.na))), "not_available")
+        if r.quality_signal is not None:
+            q = raw[r.quality_signal]
+            accepted_q = np.isin(q, np.asarray(sorted(r.quality_accept), dtype=np.int64))
+            fail(~(accepted_q & carried[r.quality_signal]), "quality")
+        if r.enum_map is not None:
+            keys = np.asarray(sorted(r.enum_map), dtype=np.int64)
+            mapped = np.asarray([float(r.enum_map[k]) for k in keys.tolist()])
+            xi = x.astype(np.int64)
+            pos = np.clip(np.searchsorted(keys, xi), 0, max(len(keys) - 1, 0))
+            listed = (keys[pos] == xi) if len(keys) else np.zeros(len(x), dtype=bool)
+            fail(~listed, "unmapped_value")
+            v = np.where(listed, mapped[pos] if len(keys) else 0.0, np.nan)
+        else:
+            phys = x.astype(np.float64) * r.dbc_scale + r.dbc_offset
+            if r.dbc_range is not None:
+                fail(~((r.dbc_range[0] <= phys) & (phys <= r.dbc_range[1])), "out_of_range")
+            v = phys * r.scale + r.offset
+        if r.invert:
+            v = 1.0 - v
+        with np.errstate(invalid="ignore"):
+            inside = (r.si_min <= v) & (v <= r.si_max) & np.isfinite(v)
+        fail(~inside, "out_of_range")
+        value = np.where(bad, math.nan, v)
+        return r.index, carries, value
+
+
+def _one_level_mux(
+    msg: cantools.database.can.Message,
+) -> tuple[cantools.database.can.Signal, set[int]] | None:
+    """(the multiplexer signal, its values cantools knows) for a message with one multiplexer whose
+    children are plain signals; None otherwise (not multiplexed, or nested)."""
+    selectors = [s for s in msg.signals if s.is_multiplexer]
+    if len(selectors) != 1 or not vectorisable(selectors[0]):
+        return None
+    sel = selectors[0]
+    if sel.multiplexer_signal is not None:
+        return None
+    known: set[int] = set()
+    for s in msg.signals:
+        if s.multiplexer_signal is not None and s.multiplexer_signal != sel.name:
+            return None
+        if s.multiplexer_signal == sel.name and s.multiplexer_ids:
+            known.update(s.multiplexer_ids)
+    if sel.conversion.choices:
+        known.update(int(k) for k in sel.conversion.choices)
+    return sel, known

@@ -66,21 +66,23 @@ def snapshots(
     n_ticks: int,
     dt_us: int,
     n_inputs: int,
-    events: list[tuple[int, np.ndarray, np.ndarray]],
+    events: list[tuple[np.ndarray, list[tuple[int, np.ndarray]]]],
     timeouts: np.ndarray,
 ) -> np.ndarray:
-    """float64[T, n_inputs]: the decoder's snapshot at every tick. ``events``: per input (index, the
-    stamping tick of each accepted frame carrying it, ascending, and the value it gave)."""
+    """float64[T, n_inputs]: the decoder's snapshot at every tick. ``events``: per group of inputs updated
+    by the same frames, the stamping tick of each of those frames (ascending) and, per input, its index and
+    the value each frame gave."""
     xs = np.full((n_ticks, n_inputs), np.nan)
     ticks = np.arange(n_ticks, dtype=np.int64)
     now = tick_seconds(ticks, dt_us)
-    for index, ev_tick, ev_value in events:
+    for ev_tick, values in events:
         if len(ev_tick) == 0:
             continue
         j = np.searchsorted(ev_tick, ticks, side="right") - 1
         seen = j >= 0
         jj = np.maximum(j, 0)
         age = now - tick_seconds(ev_tick, dt_us)[jj]
-        fresh = seen & (age <= timeouts[index])
-        xs[:, index] = np.where(fresh, ev_value[jj], np.nan)
+        for index, ev_value in values:
+            fresh = seen & (age <= timeouts[index])
+            xs[:, index] = np.where(fresh, ev_value[jj], np.nan)
     return xs

@@ -73,7 +73,7 @@ class ColumnDecoder:
         known = np.isin(key, np.asarray(list(self.keys.values()), dtype=np.int64)) & ~err
         self.counters["unknown_id"] += int(np.count_nonzero(~known & ~err))
         now = tick_seconds(ticks, dt_us)
-        events: list[tuple[int, np.ndarray, np.ndarray]] = []
+        events: list[tuple[np.ndarray, list[tuple[int, np.ndarray]]]] = []
         for name, dec in self.messages.items():
             mine = np.flatnonzero(known & (key == self.keys[name]))
             mc = self.message_counters[name]
@@ -86,8 +86,11 @@ class ColumnDecoder:
             got = dec.decode(cols.data[a + mine, : dec.spec.dlc], now[mine])
             for kind, n in got.counters.items():
                 self._count(mc, kind, n)
+            groups: dict[int, tuple[np.ndarray, list[tuple[int, np.ndarray]]]] = {}
             for index, carries, value in got.inputs:
-                events.append((index, ticks[mine[carries]], value[carries]))
+                group = groups.setdefault(id(carries), (ticks[mine[carries]], []))
+                group[1].append((index, value[carries]))
+            events.extend(groups.values())
         return snapshots(n_ticks, dt_us, N_INPUTS, events, self.timeouts)
 
     def _count(self, mc: dict[str, int], kind: str, n: int) -> None:

@@ -181,7 +181,9 @@ class MessageDecoder:
     ) -> tuple[int, np.ndarray, np.ndarray]:
         """rx's ``InputDecoder._convert`` over arrays: the first failed check decides the counter."""
         x = raw[r.signal]
-        carries = ok & carried[r.signal]
+        # Every accepted frame carries a plain signal: then ``carries`` is ``ok`` itself, and the inputs of
+        # one message share their frames' times (tick_grid.snapshots looks them up once).
+        carries = ok if carried[r.signal].all() else ok & carried[r.signal]
         bad = np.zeros(len(x), dtype=bool)
 
         def fail(mask: np.ndarray, kind: str) -> None:

@@ -1,0 +1,92 @@
+"""An ASAM MDF 4 bus log (.mf4) as columns, straight from asammdf's bus-logging arrays.
+
+The file's CAN data frames are one channel group with a ``CAN_DataFrame`` structure channel; asammdf hands
+its members (``CAN_DataFrame.ID``, ``.IDE``, ``.DataLength``, ``.DataBytes``) and the group's time stamps as
+numpy arrays in one call. The numbers are python-can's ``MF4Reader``'s (can/io/mf4.py, python-can 4.x): the
+time is the record's time stamp plus the header's start time, the ID masked to 29 bits, a frame extended
+unless an IDE member says otherwise (python-can's Message default).
+
+Only the plain case is taken here: one CAN bus-event group holding data frames and nothing else (no error
+or remote frame groups, whose frames python-can merges in by time), finite time stamps, a file asammdf
+reads without complaint. Anything else returns None and the caller reads the file through the strict
+frame reader (:mod:`estimatord.io.mf4_read`), which reports damage by file and position.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from estimatord.io.frame_columns import MAX_PAYLOAD, FrameColumns, empty_columns
+
+
+def _can_groups(mdf: Any) -> list[tuple[int, list[str]]]:
+    """(group index, channel names) of the bus-event CAN groups with records, as python-can picks them."""
+    from asammdf import Source
+    from asammdf.blocks.v4_constants import FLAG_CG_BUS_EVENT
+
+    out = []
+    for index, group in enumerate(mdf.groups):
+        cg = group.channel_group
+        src = cg.acq_source
+        if not cg.flags & FLAG_CG_BUS_EVENT or cg.cycles_nr == 0 or src is None:
+            continue
+        if not src.source_type & Source.SOURCE_BUS or src.bus_type != Source.BUS_TYPE_CAN:
+            continue
+        out.append((index, [str(ch.name) for ch in group.channels]))
+    return out
+
+
+def _columns(mdf: Any) -> FrameColumns | None:
+    groups = _can_groups(mdf)
+    if len(groups) != 1 or "CAN_DataFrame" not in groups[0][1]:
+        return None
+    index, _names = groups[0]
+    sig = mdf.get("CAN_DataFrame", index, raw=False)
+    samples = sig.samples
+    fields = samples.dtype.names or ()
+    t = np.asarray(sig.timestamps, dtype=np.float64) + float(mdf.header.start_time.timestamp())
+    if not np.all(np.isfinite(t)):
+        return None
+    n = len(t)
+    cols = empty_columns(n, "mf4")
+    cols.t_s[:] = t
+    cols.can_id[:] = np.asarray(samples["CAN_DataFrame.ID"]).astype(np.uint64) & 0x1FFFFFFF
+    ide = "CAN_DataFrame.IDE"
+    cols.is_extended[:] = np.asarray(samples[ide]).astype(bool) if ide in fields else True
+    length = np.asarray(samples["CAN_DataFrame.DataLength"]).astype(np.int64)
+    payload = np.asarray(samples["CAN_DataFrame.DataBytes"], dtype=np.uint8).reshape(n, -1)
+    width = min(payload.shape[1], MAX_PAYLOAD)
+    length = np.minimum(length, payload.shape[1])  # python-can slices the bytes to the length
+    keep = np.arange(width)[None, :] < length[:, None]
+    cols.data[:, :width] = np.where(keep, payload[:, :width], 0)
+    cols.length[:] = length
+    cols.position_of = lambda frame: f"frame {frame + 1}"  # LogReader's: frames yielded so far
+    return cols
+
+
+def read_mf4_columns(path: Path) -> FrameColumns | None:
+    """The data frames of an MF4 bus log as columns, or None where the frame reader must read it."""
+    try:
+        from asammdf import MDF
+    except ImportError:
+        return None
+    quiet = logging.getLogger("asammdf")
+    was = quiet.disabled
+    quiet.disabled = True  # a damaged file is the frame reader's to report, with its position
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):
+            mdf = MDF(str(path))
+            try:
+                return _columns(mdf)
+            finally:
+                mdf.close()
+    except Exception:  # asammdf raises many kinds on damage: the frame reader names it
+        return None
+    finally:
+        quiet.disabled = was

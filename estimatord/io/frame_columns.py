@@ -87,8 +87,11 @@ def columns_from_reader(path: str | Path, jump_s: float) -> FrameColumns:
     try:
         for msg in reader:
             t = float(msg.timestamp)
+            # A superset of the collector's segment starts: "latest" drops with any step back, so it is
+            # never above the collector's latest time of the segment.
             if t < latest or t - latest > jump_s or not ts:
                 positions[len(ts)] = reader.position
+                latest = t
             latest = max(latest, t)
             ts.append(t)
             ids.append(int(msg.arbitration_id))

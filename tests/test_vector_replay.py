@@ -1,0 +1,226 @@
+"""The vectorised replay (``replay --engine vector``) gives bit for bit what the frame-by-frame path gives: on
+every log format, on logs with faults (bad checksums, lost and repeated counters, unknown IDs, wrong lengths,
+error and remote frames, gaps, time going backwards), on a damaged log; and its parts agree with the frame
+path's on random payloads (bit extraction vs cantools, checksums vs e2e.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import can
+import cantools
+import numpy as np
+import pytest
+from tools_support import frames_from_signals, synthetic_signals, with_bad_checksum, with_counter
+
+from estimatord.config import Config, load_config
+from estimatord.fleet.vector_replay import replay_log_columns
+from estimatord.io.e2e import Checksum
+from estimatord.io.logs import LogReader, write_log
+from estimatord.io.vector_checks import PAYLOAD_CHECKS, covered_ok, payload_ok
+from estimatord.io.vector_decode import signal_raw, vectorisable
+from estimatord.pipeline import LIVE_FRAME_STAMP, TickPipeline
+from estimatord.replay_collector import ReplayResult
+
+FORMATS = ["log", "asc", "blf", "trc", "csv", "mf4"]
+#: The rarer frame kinds each format's python-can writer keeps (TRC and CSV write neither as such).
+KEPT = {"log": ("remote_frame", "error_frame"), "asc": ("remote_frame", "error_frame"),
+        "blf": ("remote_frame", "error_frame"), "mf4": ("remote_frame", "error_frame")}
+
+
+@pytest.fixture(scope="module")
+def config() -> Config:
+    return load_config(None)
+
+
+def _counter_of(config: Config, msg: can.Message) -> tuple[int, int] | None:
+    """(counter value, counter max) of a configured frame with an alive counter; None otherwise."""
+    spec = next((s for s in config.messages.values() if s.frame_id == msg.arbitration_id), None)
+    if spec is None or spec.counter is None:
+        return None
+    raw = config.database.get_message_by_name(spec.name).decode(bytes(msg.data), scaling=False)
+    return int(raw[spec.counter.signal]), spec.counter.max
+
+
+def _faulty(config: Config, frames: list[can.Message]) -> list[can.Message]:
+    """The drive with faults of every kind the supervisor counts, and jumps of the log's time."""
+    protected = {s.frame_id for s in config.messages.values() if s.checksum is not None}
+    previous: dict[int, can.Message] = {}
+    out: list[can.Message] = []
+    for i, msg in enumerate(frames):
+        t, before = msg.timestamp, previous.get(msg.arbitration_id)
+        previous[msg.arbitration_id] = msg
+        if i % 997 == 0 and msg.arbitration_id in protected:
+            msg = with_bad_checksum(config, msg)
+        elif i % 1499 == 0:  # one byte short
+            short = bytes(msg.data)[:-1]
+            msg = can.Message(arbitration_id=msg.arbitration_id, data=short, is_extended_id=False)
+        elif i % 1777 == 0 and before is not None and (c := _counter_of(config, before)) is not None:
+            # the previous frame's counter again (a frozen sender), or one far ahead (a jump)
+            msg = with_counter(config, msg, c[0] if i % 2 else (c[0] + 5) % (c[1] + 1))
+        msg.timestamp = t
+        out.append(msg)
+        if i % 2003 == 0:
+            out.append(can.Message(timestamp=t, arbitration_id=0x7E5, data=b"\x01\x02", is_extended_id=False))
+        if i % 3001 == 0:
+            out.append(can.Message(timestamp=t, is_error_frame=True))
+        if i % 4001 == 0:
+            out.append(can.Message(timestamp=t, arbitration_id=msg.arbitration_id, is_remote_frame=True,
+                                   is_extended_id=False, dlc=8))
+    # A gap of 30 s (a new segment), a frame slightly behind, a jump backwards (another segment).
+    n = len(out)
+    for m in out[n // 2:]:
+        m.timestamp += 30.0
+    out[n // 3].timestamp -= 0.004
+    for m in out[3 * n // 4:]:
+        m.timestamp -= 40.0
+    return out
+
+
+@pytest.fixture(scope="module")
+def drives(tmp_path_factory: pytest.TempPathFactory, config: Config) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("vector")
+    sig = synthetic_signals(config, 40.0, door_stop_s=4.0)
+    clean = frames_from_signals(config, sig, drop_every=89)
+    out = {}
+    for fmt in FORMATS:
+        out[f"clean.{fmt}"] = d / f"clean.{fmt}"
+        write_log(out[f"clean.{fmt}"], clean)
+        out[f"faulty.{fmt}"] = d / f"faulty.{fmt}"
+        write_log(out[f"faulty.{fmt}"], _faulty(config, frames_from_signals(config, sig, drop_every=89)))
+    lines = out["faulty.log"].read_text().splitlines(keepends=True)
+    damaged = d / "damaged.log"
+    damaged.write_text("".join(lines[:9000]) + "(1700000000.5) can0 12G#00\n" + "".join(lines[9000:]))
+    out["damaged.log"] = damaged
+    return out
+
+
+def _frame_path(config: Config, log: Path) -> tuple[ReplayResult, dict[str, int]]:
+    pipe = TickPipeline(config)
+    reader = LogReader(log)
+    res = pipe.replay(reader, stamp=LIVE_FRAME_STAMP, position=lambda: reader.position)
+    return res, dict(pipe.decoder.counters)
+
+
+def _same(a: ReplayResult, b: ReplayResult) -> None:
+    for name in ("t_s", "rows", "inputs", "restored", "inputs_timed_out"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert x.shape == y.shape, name
+        assert np.array_equal(x, y, equal_nan=True), name
+    assert (a.frames, a.time_backwards, a.events) == (b.frames, b.time_backwards, b.events)
+    assert [vars(s) for s in a.segments] == [vars(s) for s in b.segments]
+    assert str(a.error) == str(b.error)
+
+
+@pytest.mark.parametrize("kind", ["clean", "faulty"])
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_vector_equals_frame_path(kind: str, fmt: str, config: Config, drives: dict[str, Path]) -> None:
+    log = drives[f"{kind}.{fmt}"]
+    ref, ref_counters = _frame_path(config, log)
+    got, counters, _cols = replay_log_columns(TickPipeline(config), str(log))
+    _same(ref, got)
+    assert counters == ref_counters
+    assert len(ref.rows) > 3000 and any(e.kind == "mass_suspect" for _, e in ref.events)
+    if kind == "faulty":  # the faults are really there, and counted
+        for fault in ("bad_checksum", "wrong_dlc", "unknown_id", "frames_lost", *KEPT.get(fmt, ())):
+            assert counters[fault] > 0, fault
+        assert counters["counter_stuck"] + counters["counter_jump"] > 0
+        # (python-can's MF4 reader merges its frame groups by time, which splits the jumps further)
+        assert {"gap", "backwards"} <= {s.reason for s in got.segments}
+        assert got.time_backwards > 0
+
+
+def test_damaged_log_same_error_and_estimates(config: Config, drives: dict[str, Path]) -> None:
+    ref, ref_counters = _frame_path(config, drives["damaged.log"])
+    got, counters, _cols = replay_log_columns(TickPipeline(config), str(drives["damaged.log"]))
+    assert ref.error is not None and "line 9001" in str(ref.error)
+    _same(ref, got)
+    assert counters == ref_counters
+
+
+def _random_payloads(n: int, dlc: int, seed: int) -> np.ndarray:
+    return np.random.default_rng(seed).integers(0, 256, size=(n, dlc), dtype=np.uint8)
+
+
+def _databases(config: Config, shared_dir: Path) -> list[cantools.database.can.Database]:
+    dbs = [config.database]
+    ford = shared_dir / "dbc" / "ford_cgea1_2_ptcan_2011.dbc"
+    if ford.is_file():  # big-endian, signed, multiplexed signals of a production DBC
+        dbs.append(cantools.database.load_file(str(ford), strict=False))
+    return dbs
+
+
+def _random_signals(n: int) -> list[cantools.database.can.Signal]:
+    """Signals of every byte order, sign, length and position in an 8-byte frame."""
+    rng = np.random.default_rng(3)
+    out = []
+    for k in range(n):
+        length = int(rng.integers(1, 33)) if k % 4 else int(rng.integers(33, 58))
+        big = bool(k % 2)
+        if big:  # Motorola: the start bit is the MSB in the DBC's sawtooth numbering
+            msb = int(rng.integers(0, 64 - length + 1))
+            start = 8 * (msb // 8) + 7 - msb % 8
+        else:
+            start = int(rng.integers(0, 64 - length + 1))
+        out.append(cantools.database.can.Signal(
+            name=f"S{k}", start=start, length=length, byte_order="big_endian" if big else "little_endian",
+            is_signed=bool(k % 3 == 0),
+        ))
+    return out
+
+
+def test_bit_extraction_equals_cantools(config: Config, shared_dir: Path) -> None:
+    checked = 0
+    payloads = _random_payloads(64, 8, 17)
+    for sig in _random_signals(300):
+        single = cantools.database.can.Message(frame_id=1, name="one", length=8, signals=[sig], strict=False)
+        want = [int(single.decode(bytes(p), decode_choices=False, scaling=False)[sig.name]) for p in payloads]
+        assert signal_raw(payloads, sig).tolist() == want, vars(sig)
+        checked += 1
+    for db in _databases(config, shared_dir):
+        for msg in db.messages:
+            data = _random_payloads(32, msg.length, msg.frame_id)
+            for sig in msg.signals:
+                if vectorisable(sig):
+                    want = [_cantools_raw(msg, sig, bytes(p)) for p in data]
+                    assert signal_raw(data, sig).tolist() == want, f"{msg.name}.{sig.name}"
+                    checked += 1
+    assert checked > 350
+
+
+def _cantools_raw(msg: cantools.database.can.Message, sig: cantools.database.can.Signal, data: bytes) -> int:
+    """The raw value cantools' own codec gives (a one-signal message, so multiplexing does not hide it)."""
+    single = cantools.database.can.Message(
+        frame_id=1, name="one", length=msg.length, signals=[_plain_copy(sig)], strict=False
+    )
+    return int(single.decode(data, decode_choices=False, scaling=False)[sig.name])
+
+
+def _plain_copy(sig: cantools.database.can.Signal) -> cantools.database.can.Signal:
+    return cantools.database.can.Signal(
+        name=sig.name, start=sig.start, length=sig.length, byte_order=sig.byte_order, is_signed=sig.is_signed
+    )
+
+
+@pytest.mark.parametrize("scheme", sorted(PAYLOAD_CHECKS))
+def test_vectorised_checksums_equal_e2e(scheme: str) -> None:
+    data_ids = {"e2e-profile2": list(range(40, 56)), "e2e-profile5": [0x3A0]}.get(scheme, [])
+    cs = Checksum(scheme, data_ids, byte_index=3)
+    payloads = _random_payloads(2000, 8, 11)
+    for row in payloads[::2]:  # half of them made right
+        fixed = cs.apply(bytearray(row.tobytes()))
+        row[:] = np.frombuffer(bytes(fixed), dtype=np.uint8)
+    want = [cs.check(bytes(p)) for p in payloads]
+    got = payload_ok(cs, payloads)
+    assert got.tolist() == want and 900 <= sum(want) <= 1100
+
+
+@pytest.mark.parametrize("scheme", ["xor8", "sum8-complement"])
+def test_vectorised_covered_checksums_equal_e2e(scheme: str) -> None:
+    cs = Checksum(scheme, covers=("A", "B"))
+    rng = np.random.default_rng(5)
+    raws = {"A": rng.integers(-40000, 40000, 500), "B": rng.integers(0, 16, 500)}
+    pairs = zip(raws["A"].tolist(), raws["B"].tolist(), strict=True)
+    expect = np.array([cs.compute_signals({"A": a, "B": b}) for a, b in pairs])
+    got = np.where(rng.random(500) < 0.5, expect, (expect + 1) % 256)
+    assert covered_ok(cs, raws, got).tolist() == (got == expect).tolist()

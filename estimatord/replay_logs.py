@@ -44,7 +44,7 @@ from typing import TYPE_CHECKING, Any, Final, TextIO, cast
 
 import numpy as np
 
-from estimatord.estimates_csv import write_estimates_csv
+from estimatord.fleet.columnar import gradient_stats, write_estimates
 from estimatord.progress import ProgressBar
 from estimatord.replay_collector import MAX_GAP_S
 from estimatord.replay_summary import FileResult, report_and_summary, segment_summary, summarise
@@ -84,6 +84,29 @@ def add_log_arguments(p: argparse.ArgumentParser) -> None:
         help=f"a forward time jump longer than S seconds ends a segment (default {MAX_GAP_S:g})",
     )
     p.add_argument(
+        "--out-dir", type=Path, default=None, metavar="DIR", help="the estimates' folder (as --out DIR)"
+    )
+    p.add_argument(
+        "--dask",
+        default=None,
+        metavar="ADDRESS",
+        help="run one task per LOG on a Dask cluster: a scheduler address (tcp://host:8786), or local[:N] "
+        "for a LocalCluster of N workers on this machine (needs estimatord[fleet])",
+    )
+    p.add_argument(
+        "--out-format",
+        choices=("csv", "parquet"),
+        default="csv",
+        help="the estimates' format in an output folder (a single --out file goes by its suffix)",
+    )
+    p.add_argument(
+        "--summary",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="one row per drive (.csv or .parquet): fingerprint, start, duration, distance, final mass, ...",
+    )
+    p.add_argument(
         "--engine",
         choices=("vector", "frame"),
         default="vector",
@@ -103,11 +126,11 @@ def add_log_arguments(p: argparse.ArgumentParser) -> None:
 # ---------------------------------------------------------------------------------------------------------
 
 
-def _csv_path(out: str, log: Path, many: bool) -> Path:
+def _csv_path(out: str, log: Path, many: bool, suffix: str = ".csv") -> Path:
     if "{stem}" in out:
         return Path(out.replace("{stem}", _stem(log)))
     if many:
-        return Path(out) / f"{_stem(log)}.csv"
+        return Path(out) / f"{_stem(log)}{suffix}"
     return Path(out)
 
 
@@ -127,7 +150,8 @@ def _init_worker(queue: Any) -> None:
 
 
 def _write_csv(
-    csv_path: str | None, frames: int, t_rel: np.ndarray, rows: np.ndarray, error: str | None
+    csv_path: str | None, frames: int, t_rel: np.ndarray, rows: np.ndarray, error: str | None,
+    fingerprint: str = "",
 ) -> tuple[str | None, str | None]:
     """Write the estimates (atomically); (the path written or None, the error with what went wrong)."""
     if csv_path is None:
@@ -136,7 +160,7 @@ def _write_csv(
         # Nothing read: an earlier run's output is worth more than a header-only table.
         return None, f"{error}; no frames read: {csv_path} left as it was"
     try:
-        write_estimates_csv(csv_path, t_rel, rows)
+        write_estimates(csv_path, t_rel, rows, fingerprint)  # .csv, or .parquet (fleet/columnar.py)
     except OSError as exc:
         return None, (error + "; " if error else "") + f"{csv_path}: cannot write the estimates: {exc}"
     return csv_path, error
@@ -177,7 +201,7 @@ def replay_file(
         from estimatord.fleet.vector_replay import replay_log_columns
 
         try:
-            res, counters, reader = replay_log_columns(pipe, log, max_gap_s)
+            res, counters, reader, by_message = replay_log_columns(pipe, log, max_gap_s)
         except (ValueError, OSError, ImportError) as exc:
             return FileResult(log, None, {"file": log}, error=str(exc))
     else:
@@ -186,7 +210,7 @@ def replay_file(
         except (ValueError, OSError, ImportError) as exc:
             return FileResult(log, None, {"file": log}, error=str(exc))
         res = _replay_frames(pipe, reader, index, on_progress, max_gap_s)
-        counters = dict(pipe.decoder.counters)
+        counters, by_message = dict(pipe.decoder.counters), {}
     error = _replay_error(log, res, reader)
     t_rel = res.t_s - res.t_s[0] if len(res.t_s) else res.t_s
     v = np.nan_to_num(res.inputs[:, 0], nan=0.0) if len(res.t_s) else np.empty(0)
@@ -194,6 +218,10 @@ def replay_file(
     summary: dict[str, Any] = {"file": log, "format": reader.format, "frames": res.frames}
     summary.update(summarise(t_rel, res.rows, distance, pipe.dt, counters))
     summary["t0_log_s"] = float(res.t_s[0]) if len(res.t_s) else None
+    summary["fingerprint"] = config.fingerprint()
+    summary["gradient_stats"] = gradient_stats(res.rows)
+    if by_message:
+        summary["decoder_by_message"] = by_message
     summary["segments"] = len(res.segments)
     summary["segment_list"] = segment_summary(res.segments, summary["t0_log_s"] or 0.0)
     warnings = _time_warnings(log, res)
@@ -202,7 +230,7 @@ def replay_file(
     if reader.skipped_count:
         summary["skipped_lines"] = reader.skipped_count
     summary["mass_suspect_events"] = sum(1 for _, e in res.events if e.kind == "mass_suspect")
-    csv_path, error = _write_csv(csv_path, res.frames, t_rel, res.rows, error)
+    csv_path, error = _write_csv(csv_path, res.frames, t_rel, res.rows, error, config.fingerprint())
     if error is not None:
         summary["error"] = error
     summary["replay_wall_s"] = round(time.perf_counter() - wall0, 3)
@@ -307,6 +335,8 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     if max_gap_s is not None and not (math.isfinite(max_gap_s) and max_gap_s > 0):
         print(f"estimatord replay: --max-gap-s must be a positive number, not {max_gap_s}", file=err)
         return EXIT_USAGE
+    if getattr(args, "out_dir", None) is not None:
+        args.out = args.out_dir
     if not args.out:
         print("estimatord replay: --out is required (the estimates CSV; a folder for several logs)", file=err)
         return EXIT_USAGE
@@ -323,10 +353,11 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
         return EXIT_USAGE
     many = len(logs) > 1 or any(Path(p).is_dir() for p in args.logs)
     out_s = str(args.out)
-    csvs = [str(_csv_path(out_s, p, many)) for p in logs]
+    suffix = "." + getattr(args, "out_format", "csv")
+    csvs = [str(_csv_path(out_s, p, many, suffix)) for p in logs]
     if len(set(csvs)) != len(csvs) and "{stem}" not in out_s:
         # Several logs of one stem (drive.log, drive.blf): name each CSV after the whole file name.
-        csvs = [str(Path(out_s) / f"{p.name}.csv") for p in logs]
+        csvs = [str(Path(out_s) / f"{p.name}{suffix}") for p in logs]
     if len(set(csvs)) != len(csvs):
         print("estimatord replay: several logs would write the same CSV; give distinct names", file=err)
         return EXIT_USAGE
@@ -341,46 +372,74 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     method = getattr(args, "estimator", None)
     engine = getattr(args, "engine", "vector")
 
+    tasks: list[FileTask] = [
+        (i, str(p), config_path, csvs[i], report_dir, None, method, max_gap_s, engine)
+        for i, p in enumerate(logs)
+    ]
     wall0 = time.perf_counter()
-    results: list[FileResult | None] = [None] * len(logs)
-    if jobs == 1:
-        for i, p in enumerate(logs):
-            results[i] = replay_file(
-                i,
-                str(p),
-                config_path,
-                csvs[i],
-                report_dir,
-                on_progress=bar.update,
-                method=method,
-                max_gap_s=max_gap_s,
-                engine=engine,
-            )
-            bar.done += 1
+    dask_address = getattr(args, "dask", None)
+    if dask_address:
+        from estimatord.fleet.dask_run import replay_on_dask
+
+        results = replay_on_dask(dask_address, replay_file, tasks, bar)
+        jobs = len(logs)
+    elif jobs == 1:
+        results = _replay_serial(tasks, bar)
     else:
-        ctx = mp.get_context("spawn")  # no fork of a process that may hold numba/LLVM threads
-        queue = ctx.Queue()
-        with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker, initargs=(queue,)) as pool:
-            futs: dict[Future[FileResult], int] = {
-                pool.submit(
-                    replay_file, i, str(p), config_path, csvs[i], report_dir, None, method, max_gap_s, engine
-                ): i
-                for i, p in enumerate(logs)
-            }
-            pending = set(futs)
-            while pending:
-                done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-                while not queue.empty():
-                    bar.update(*queue.get_nowait())
-                for f in done:
-                    results[futs[f]] = f.result()
-                    bar.done += 1
-                bar.update(0, bar.frac[0], bar.driven[0])
+        results = _replay_pool(tasks, bar, jobs)
     bar.finish()
     wall = time.perf_counter() - wall0
     final = [r for r in results if r is not None]
     errors = report_and_summary(final, report_dir, wall, jobs, out, err)
+    if getattr(args, "summary", None) is not None and not _write_summary(args.summary, final, err):
+        return EXIT_USAGE
     return EXIT_LOG_ERROR if errors else EXIT_OK
+
+
+#: One file's arguments of :func:`replay_file` (index, log, config, output, report folder, progress
+#: callback, method, max gap, engine).
+FileTask = tuple[int, str, str | None, str, str | None, None, str | None, float | None, str]
+
+
+def _replay_serial(tasks: list[FileTask], bar: ProgressBar) -> list[FileResult | None]:
+    results: list[FileResult | None] = []
+    for i, log, config_path, csv, report_dir, _cb, method, max_gap_s, engine in tasks:
+        results.append(
+            replay_file(i, log, config_path, csv, report_dir, bar.update, method, max_gap_s, engine)
+        )
+        bar.done += 1
+    return results
+
+
+def _replay_pool(tasks: list[FileTask], bar: ProgressBar, jobs: int) -> list[FileResult | None]:
+    """The files on a local pool of worker processes (one task per file)."""
+    results: list[FileResult | None] = [None] * len(tasks)
+    ctx = mp.get_context("spawn")  # no fork of a process that may hold numba/LLVM threads
+    queue = ctx.Queue()
+    with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker, initargs=(queue,)) as pool:
+        futs: dict[Future[FileResult], int] = {pool.submit(replay_file, *task): task[0] for task in tasks}
+        pending = set(futs)
+        while pending:
+            done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            while not queue.empty():
+                bar.update(*queue.get_nowait())
+            for f in done:
+                results[futs[f]] = f.result()
+                bar.done += 1
+            bar.update(0, bar.frac[0], bar.driven[0])
+    return results
+
+
+def _write_summary(path: Path, results: list[FileResult], err: TextIO) -> bool:
+    """``--summary FILE``: one row per drive (fleet/columnar.py); False (said on ``err``) if not written."""
+    from estimatord.fleet.columnar import summary_row, write_summary
+
+    try:
+        write_summary(path, [summary_row(r.summary, r.error) for r in results])
+    except OSError as exc:
+        print(f"estimatord replay: {path}: cannot write the summary: {exc}", file=err)
+        return False
+    return True
 
 
 def _expand_logs(args: list[str]) -> tuple[list[Path], list[str]]:

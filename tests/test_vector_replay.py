@@ -117,7 +117,7 @@ def _same(a: ReplayResult, b: ReplayResult) -> None:
 def test_vector_equals_frame_path(kind: str, fmt: str, config: Config, drives: dict[str, Path]) -> None:
     log = drives[f"{kind}.{fmt}"]
     ref, ref_counters = _frame_path(config, log)
-    got, counters, _cols = replay_log_columns(TickPipeline(config), str(log))
+    got, counters, _cols, _by_msg = replay_log_columns(TickPipeline(config), str(log))
     _same(ref, got)
     assert counters == ref_counters
     assert len(ref.rows) > 3000 and any(e.kind == "mass_suspect" for _, e in ref.events)
@@ -132,7 +132,7 @@ def test_vector_equals_frame_path(kind: str, fmt: str, config: Config, drives: d
 
 def test_damaged_log_same_error_and_estimates(config: Config, drives: dict[str, Path]) -> None:
     ref, ref_counters = _frame_path(config, drives["damaged.log"])
-    got, counters, _cols = replay_log_columns(TickPipeline(config), str(drives["damaged.log"]))
+    got, counters, _cols, _by_msg = replay_log_columns(TickPipeline(config), str(drives["damaged.log"]))
     assert ref.error is not None and "line 9001" in str(ref.error)
     _same(ref, got)
     assert counters == ref_counters

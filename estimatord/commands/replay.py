@@ -35,7 +35,9 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         "daemon's pipeline (see estimatord/replay_logs.py); or --signals FILE.csv --out OUT.csv.",
     )
     p.add_argument("--signals", type=Path, default=None, help="CSV of physical signals (t_s, v_mps, ...)")
-    p.add_argument("--out", required=True, type=Path, help="CSV of estimates to write (a folder for LOGs)")
+    p.add_argument(
+        "--out", type=Path, default=None, help="estimates to write: .csv or .parquet (a folder for LOGs)"
+    )
     p.add_argument("--estimator", choices=ESTIMATORS, default=None, help="override estimator.method")
     p.add_argument("--config", type=Path, default=None, help="vehicle configuration (default: reference)")
     from estimatord.replay_logs import add_log_arguments  # the LOG... mode (tools)
@@ -59,6 +61,9 @@ def run(args: argparse.Namespace) -> int:
         return run_logs(args)
     if args.signals is None:
         print("estimatord replay: give LOG files or --signals FILE.csv", file=sys.stderr)
+        return 2
+    if args.out is None:
+        print("estimatord replay: --out is required (the estimates to write)", file=sys.stderr)
         return 2
     from estimatord.config import ConfigError, load_config, report_config_error
 

@@ -155,11 +155,13 @@ def replay_columns(pipe: TickPipeline, cols: FrameColumns, max_gap_s: float | No
 
 def replay_log_columns(
     pipe: TickPipeline, log: str, max_gap_s: float | None = None
-) -> tuple[ReplayResult, dict[str, int], FrameColumns]:
+) -> tuple[ReplayResult, dict[str, int], FrameColumns, dict[str, dict[str, int]]]:
     """One log file read into columns and replayed: (result, the decoder's counters, the columns: format,
-    skipped lines). Raises as :func:`estimatord.io.frame_columns.read_columns` does."""
+    skipped lines; the counters per message, those not zero). Raises as
+    :func:`estimatord.io.frame_columns.read_columns` does."""
     from estimatord.io.frame_columns import read_columns
 
     cols = read_columns(log, MAX_GAP_S if max_gap_s is None else max_gap_s)
     got = replay_columns(pipe, cols, max_gap_s)
-    return got.result, dict(got.counters), cols
+    by_message = {m: {k: n for k, n in c.items() if n} for m, c in got.message_counters.items()}
+    return got.result, dict(got.counters), cols, by_message

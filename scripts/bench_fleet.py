@@ -1,0 +1,115 @@
+#!/usr/bin/env python3
+"""CPU seconds per hour of driving, vectorised vs frame-by-frame replay, on the same hour-long logs.
+
+    scripts/bench_fleet.py [--work DIR] [--formats log,blf,mf4]
+
+Builds (once, kept in --work) an hour of the reference car's traffic: the simulated scenarios lommel, urban,
+rural, motorway and payload-step (``estimatord simulate``, seed 1) played one after the other, each drive's
+times moved to start where the previous one ended, written as candump, BLF and MF4 (python-can's writers).
+Then replays every log once with each engine, each run in a fresh process
+(``estimatord.replay_logs.replay_file``, the function ``replay`` runs per file), side by side, and prints a
+table: CPU seconds of the replay itself, hours of driving per CPU second, the process's whole CPU time
+(imports, configuration, JIT cache loading) and its peak resident memory. The numba caches are warmed by a
+short replay first, so no run pays a compilation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+SCENARIOS = ("lommel", "urban", "rural", "motorway", "payload-step")
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _simulate(work: Path) -> list[Path]:
+    drives = []
+    for name in SCENARIOS:
+        out = work / "sim" / name
+        log = out / "traffic.log"
+        if not log.is_file():
+            cmd = [sys.executable, "-m", "estimatord", "simulate", name, "--seed", "1",
+                   "--traffic-format", "log", "--out-dir", str(out)]
+            subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+        drives.append(log)
+    return drives
+
+
+def _hour_logs(work: Path, formats: list[str]) -> dict[str, Path]:
+    from estimatord.io.logs import read_log, write_log
+
+    logs = {fmt: work / f"hour.{fmt}" for fmt in formats}
+    if all(p.is_file() for p in logs.values()):
+        return logs
+    frames = []
+    shift = 0.0
+    for log in _simulate(work):
+        drive = list(read_log(log))
+        base = drive[0].timestamp
+        for m in drive:
+            m.timestamp = round((m.timestamp - base + shift) * 1e6) * 1e-6 + 1_700_000_000.0
+        shift = drive[-1].timestamp - 1_700_000_000.0 + 0.01
+        frames.extend(drive)
+    for path in logs.values():
+        if not path.is_file():
+            write_log(path, frames)
+    return logs
+
+
+def _one_run(log: str, engine: str) -> dict[str, float]:
+    """In a fresh process: replay ``log`` with ``engine``; CPU and memory figures."""
+    code = (
+        "import json, resource, sys, time\n"
+        "from estimatord.replay_logs import replay_file\n"
+        "t0 = time.process_time()\n"
+        f"r = replay_file(0, {log!r}, None, None, None, engine={engine!r})\n"
+        "cpu = time.process_time() - t0\n"
+        "ru = resource.getrusage(resource.RUSAGE_SELF)\n"
+        "print(json.dumps({'cpu_s': cpu, 'duration_s': r.summary['duration_s'], 'error': r.error,\n"
+        "  'process_cpu_s': ru.ru_utime + ru.ru_stime, 'peak_rss_mb': ru.ru_maxrss / 1024}))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT, capture_output=True, text=True)
+    result: dict[str, float] = json.loads(out.stdout.strip().splitlines()[-1])
+    return result
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--work", type=Path, default=Path("/tmp/estimatord-bench-fleet"))
+    ap.add_argument("--formats", default="log,blf,mf4")
+    args = ap.parse_args()
+    args.work.mkdir(parents=True, exist_ok=True)
+    formats = args.formats.split(",")
+    t0 = time.perf_counter()
+    logs = _hour_logs(args.work, formats)
+    print(f"logs ready in {time.perf_counter() - t0:.0f} s: " + ", ".join(str(p) for p in logs.values()))
+    _one_run(str(_simulate(args.work)[0]), "vector")  # warm the numba caches (both engines' kernels)
+    rows = []
+    for fmt, path in logs.items():
+        for engine in ("vector", "frame"):
+            r = _one_run(str(path), engine)
+            hours = r["duration_s"] / 3600.0
+            rows.append((fmt, engine, hours, r["cpu_s"], hours / r["cpu_s"], r["process_cpu_s"],
+                         r["peak_rss_mb"], r["error"]))
+            print(f"  {fmt} {engine}: {r['cpu_s']:.2f} CPU s", file=sys.stderr)
+    print("\n| format | engine | driving (h) | replay CPU (s) | h driving / CPU s | CPU s / h | "
+          "process CPU (s) | peak RSS (MB) |")
+    print("|---|---|---|---|---|---|---|---|")
+    for fmt, engine, hours, cpu, rate, pcpu, rss, err in rows:
+        note = f" (error: {err})" if err else ""
+        print(f"| {fmt} | {engine} | {hours:.3f} | {cpu:.2f} | {rate:.3f} | {cpu / hours:.2f} | {pcpu:.2f} | "
+              f"{rss:.0f} |{note}")
+    by = {(f, e): c for f, e, _h, c, *_ in rows}
+    for fmt in logs:
+        print(f"{fmt}: vector/frame CPU ratio {by[(fmt, 'vector')] / by[(fmt, 'frame')]:.3f}")
+    print(f"(this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB peak)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -33,12 +33,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-import multiprocessing as mp
 import os
 import sys
 import time
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Final, TextIO, cast
 
@@ -47,6 +45,7 @@ import numpy as np
 from estimatord.fleet.columnar import gradient_stats, write_estimates
 from estimatord.progress import ProgressBar
 from estimatord.replay_collector import MAX_GAP_S
+from estimatord.replay_runs import FileTask, add_fleet_arguments, replay_pool, replay_serial, write_summary
 from estimatord.replay_summary import FileResult, report_and_summary, segment_summary, summarise
 
 if TYPE_CHECKING:
@@ -83,36 +82,7 @@ def add_log_arguments(p: argparse.ArgumentParser) -> None:
         metavar="S",
         help=f"a forward time jump longer than S seconds ends a segment (default {MAX_GAP_S:g})",
     )
-    p.add_argument(
-        "--out-dir", type=Path, default=None, metavar="DIR", help="the estimates' folder (as --out DIR)"
-    )
-    p.add_argument(
-        "--dask",
-        default=None,
-        metavar="ADDRESS",
-        help="run one task per LOG on a Dask cluster: a scheduler address (tcp://host:8786), or local[:N] "
-        "for a LocalCluster of N workers on this machine (needs estimatord[fleet])",
-    )
-    p.add_argument(
-        "--out-format",
-        choices=("csv", "parquet"),
-        default="csv",
-        help="the estimates' format in an output folder (a single --out file goes by its suffix)",
-    )
-    p.add_argument(
-        "--summary",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="one row per drive (.csv or .parquet): fingerprint, start, duration, distance, final mass, ...",
-    )
-    p.add_argument(
-        "--engine",
-        choices=("vector", "frame"),
-        default="vector",
-        help="vector: whole logs as columns (fast); frame: frame by frame through the daemon's decoder "
-        "(the reference); the estimates are the same",
-    )
+    add_fleet_arguments(p)
     p.add_argument(
         "--progress",
         choices=("auto", "always", "never"),
@@ -384,62 +354,16 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
         results = replay_on_dask(dask_address, replay_file, tasks, bar)
         jobs = len(logs)
     elif jobs == 1:
-        results = _replay_serial(tasks, bar)
+        results = replay_serial(tasks, bar)
     else:
-        results = _replay_pool(tasks, bar, jobs)
+        results = replay_pool(tasks, bar, jobs)
     bar.finish()
     wall = time.perf_counter() - wall0
     final = [r for r in results if r is not None]
     errors = report_and_summary(final, report_dir, wall, jobs, out, err)
-    if getattr(args, "summary", None) is not None and not _write_summary(args.summary, final, err):
+    if getattr(args, "summary", None) is not None and not write_summary(args.summary, final, err):
         return EXIT_USAGE
     return EXIT_LOG_ERROR if errors else EXIT_OK
-
-
-#: One file's arguments of :func:`replay_file` (index, log, config, output, report folder, progress
-#: callback, method, max gap, engine).
-FileTask = tuple[int, str, str | None, str, str | None, None, str | None, float | None, str]
-
-
-def _replay_serial(tasks: list[FileTask], bar: ProgressBar) -> list[FileResult | None]:
-    results: list[FileResult | None] = []
-    for i, log, config_path, csv, report_dir, _cb, method, max_gap_s, engine in tasks:
-        results.append(
-            replay_file(i, log, config_path, csv, report_dir, bar.update, method, max_gap_s, engine)
-        )
-        bar.done += 1
-    return results
-
-
-def _replay_pool(tasks: list[FileTask], bar: ProgressBar, jobs: int) -> list[FileResult | None]:
-    """The files on a local pool of worker processes (one task per file)."""
-    results: list[FileResult | None] = [None] * len(tasks)
-    ctx = mp.get_context("spawn")  # no fork of a process that may hold numba/LLVM threads
-    queue = ctx.Queue()
-    with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker, initargs=(queue,)) as pool:
-        futs: dict[Future[FileResult], int] = {pool.submit(replay_file, *task): task[0] for task in tasks}
-        pending = set(futs)
-        while pending:
-            done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-            while not queue.empty():
-                bar.update(*queue.get_nowait())
-            for f in done:
-                results[futs[f]] = f.result()
-                bar.done += 1
-            bar.update(0, bar.frac[0], bar.driven[0])
-    return results
-
-
-def _write_summary(path: Path, results: list[FileResult], err: TextIO) -> bool:
-    """``--summary FILE``: one row per drive (fleet/columnar.py); False (said on ``err``) if not written."""
-    from estimatord.fleet.columnar import summary_row, write_summary
-
-    try:
-        write_summary(path, [summary_row(r.summary, r.error) for r in results])
-    except OSError as exc:
-        print(f"estimatord replay: {path}: cannot write the summary: {exc}", file=err)
-        return False
-    return True
 
 
 def _expand_logs(args: list[str]) -> tuple[list[Path], list[str]]:

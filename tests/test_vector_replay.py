@@ -42,8 +42,9 @@ def _counter_of(config: Config, msg: can.Message) -> tuple[int, int] | None:
     return int(raw[spec.counter.signal]), spec.counter.max
 
 
-def _faulty(config: Config, frames: list[can.Message]) -> list[can.Message]:
-    """The drive with faults of every kind the supervisor counts, and jumps of the log's time."""
+def _faulty(config: Config, frames: list[can.Message], rare: bool = True) -> list[can.Message]:
+    """The drive with faults of every kind the supervisor counts, and jumps of the log's time; ``rare``:
+    error and remote frames too (which send the BLF and MF4 files to the frame reader)."""
     protected = {s.frame_id for s in config.messages.values() if s.checksum is not None}
     previous: dict[int, can.Message] = {}
     out: list[can.Message] = []
@@ -62,9 +63,9 @@ def _faulty(config: Config, frames: list[can.Message]) -> list[can.Message]:
         out.append(msg)
         if i % 2003 == 0:
             out.append(can.Message(timestamp=t, arbitration_id=0x7E5, data=b"\x01\x02", is_extended_id=False))
-        if i % 3001 == 0:
+        if rare and i % 3001 == 0:
             out.append(can.Message(timestamp=t, is_error_frame=True))
-        if i % 4001 == 0:
+        if rare and i % 4001 == 0:
             out.append(can.Message(timestamp=t, arbitration_id=msg.arbitration_id, is_remote_frame=True,
                                    is_extended_id=False, dlc=8))
     # A gap of 30 s (a new segment), a frame slightly behind, a jump backwards (another segment).
@@ -88,6 +89,9 @@ def drives(tmp_path_factory: pytest.TempPathFactory, config: Config) -> dict[str
         write_log(out[f"clean.{fmt}"], clean)
         out[f"faulty.{fmt}"] = d / f"faulty.{fmt}"
         write_log(out[f"faulty.{fmt}"], _faulty(config, frames_from_signals(config, sig, drop_every=89)))
+        out[f"jumps.{fmt}"] = d / f"jumps.{fmt}"
+        jumps = _faulty(config, frames_from_signals(config, sig, drop_every=89), rare=False)
+        write_log(out[f"jumps.{fmt}"], jumps)
     lines = out["faulty.log"].read_text().splitlines(keepends=True)
     damaged = d / "damaged.log"
     damaged.write_text("".join(lines[:9000]) + "(1700000000.5) can0 12G#00\n" + "".join(lines[9000:]))
@@ -112,17 +116,20 @@ def _same(a: ReplayResult, b: ReplayResult) -> None:
     assert str(a.error) == str(b.error)
 
 
-@pytest.mark.parametrize("kind", ["clean", "faulty"])
+@pytest.mark.parametrize("kind", ["clean", "faulty", "jumps"])
 @pytest.mark.parametrize("fmt", FORMATS)
 def test_vector_equals_frame_path(kind: str, fmt: str, config: Config, drives: dict[str, Path]) -> None:
     log = drives[f"{kind}.{fmt}"]
     ref, ref_counters = _frame_path(config, log)
-    got, counters, _cols, _by_msg = replay_log_columns(TickPipeline(config), str(log))
+    got, counters, cols, _by_msg = replay_log_columns(TickPipeline(config), str(log))
     _same(ref, got)
     assert counters == ref_counters
+    if fmt in ("log", "blf", "mf4") and kind != "faulty":
+        assert not cols.positions  # read by the fast reader (the frame reader's columns record positions)
     assert len(ref.rows) > 3000 and any(e.kind == "mass_suspect" for _, e in ref.events)
-    if kind == "faulty":  # the faults are really there, and counted
-        for fault in ("bad_checksum", "wrong_dlc", "unknown_id", "frames_lost", *KEPT.get(fmt, ())):
+    if kind != "clean":  # the faults are really there, and counted
+        rare = KEPT.get(fmt, ()) if kind == "faulty" else ()
+        for fault in ("bad_checksum", "wrong_dlc", "unknown_id", "frames_lost", *rare):
             assert counters[fault] > 0, fault
         assert counters["counter_stuck"] + counters["counter_jump"] > 0
         # (python-can's MF4 reader merges its frame groups by time, which splits the jumps further)

@@ -8,8 +8,9 @@ and bus-error flags is an error frame, and the timestamp is the double nearest t
 integer mantissa divided by a power of ten, both exact, is correctly rounded as ``float()`` is).
 
 Anything else (a line of another shape, a last line without a line end, a byte that is not ASCII, a
-timestamp of more than 15 digits) makes :func:`read_candump_columns` return None: the caller then reads the
-file through the strict frame reader, whose rules and error messages stay the only ones.
+timestamp whose digits do not fit a double exactly) makes :func:`read_candump_columns` return None: the
+caller then reads the file through the strict frame reader, whose rules and error messages stay the only
+ones.
 """
 
 from __future__ import annotations
@@ -69,7 +70,8 @@ def _timestamp(buf: np.ndarray, i: int, end: int, pow10: np.ndarray) -> tuple[fl
         else:
             return 0.0, -1
         i += 1
-    if i >= end or digits == 0 or digits > 15 or frac == 0:
+    # The mantissa must be exact as a double (below 2**53: epoch microseconds are 16 digits and fit).
+    if i >= end or digits == 0 or digits > 18 or mant >= 1 << 53 or frac == 0:
         return 0.0, -1
     value = mant / pow10[frac] if frac > 0 else float(mant)
     return value, i + 1

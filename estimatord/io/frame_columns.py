@@ -4,8 +4,9 @@
 ``(N, 64)`` uint8 array. :func:`read_columns` fills it by the fastest reader a file allows:
 
 * candump ``.log`` (also ``.log.gz``): parsed over the whole buffer (:mod:`estimatord.io.candump_columns`);
+* ``.blf``: the containers inflated, their objects walked in one pass (:mod:`estimatord.io.blf_columns`);
 * ``.mf4``: asammdf's bus-logging arrays (:mod:`estimatord.io.mf4_columns`);
-* anything else (ASC, BLF, TRC, CSV), and any candump or MF4 file the fast reader does not take whole (a
+* anything else (ASC, TRC, CSV), and any candump, BLF or MF4 file the fast reader does not take whole (a
   line it does not know, a last line without a line end, damage): the strict frame reader
   (:class:`estimatord.io.logs.LogReader`) turned into columns. That keeps every bad-input rule of the frame
   path (the error names the file and position, frames before it are kept) with one implementation.
@@ -133,6 +134,10 @@ def read_columns(path: str | Path, jump_s: float) -> FrameColumns:
         from estimatord.io.candump_columns import read_candump_columns
 
         fast = read_candump_columns(Path(path), gz)
+    elif fmt == "blf":
+        from estimatord.io.blf_columns import read_blf_columns
+
+        fast = read_blf_columns(Path(path))
     elif fmt == "mf4":
         from estimatord.io.mf4_columns import read_mf4_columns
 

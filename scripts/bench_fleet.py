@@ -61,6 +61,20 @@ def _hour_logs(work: Path, formats: list[str]) -> dict[str, Path]:
     return logs
 
 
+def _warm_logs(work: Path, formats: list[str]) -> list[Path]:
+    """A few seconds of the first drive in every format (to compile or load the jitted code once)."""
+    from itertools import islice
+
+    from estimatord.io.logs import read_log, write_log
+
+    out = [work / f"warm.{fmt}" for fmt in formats]
+    if not all(p.is_file() for p in out):
+        frames = list(islice(read_log(_simulate(work)[0]), 5000))
+        for p in out:
+            write_log(p, frames)
+    return out
+
+
 def _one_run(log: str, engine: str) -> dict[str, float]:
     """In a fresh process: replay ``log`` with ``engine``; CPU and memory figures."""
     code = (
@@ -88,7 +102,8 @@ def main() -> int:
     t0 = time.perf_counter()
     logs = _hour_logs(args.work, formats)
     print(f"logs ready in {time.perf_counter() - t0:.0f} s: " + ", ".join(str(p) for p in logs.values()))
-    _one_run(str(_simulate(args.work)[0]), "vector")  # warm the numba caches (both engines' kernels)
+    for warm in _warm_logs(args.work, formats):  # every reader's and the kernel's numba caches
+        _one_run(str(warm), "vector")
     rows = []
     for fmt, path in logs.items():
         for engine in ("vector", "frame"):

@@ -192,7 +192,7 @@ def read_candump_columns(path: Path, gz: bool) -> FrameColumns | None:
     except (OSError, EOFError, zlib.error):
         return None  # the frame reader says where and why
     buf = np.frombuffer(raw, dtype=np.uint8)
-    n_max = int(np.count_nonzero(buf == 10))
+    n_max = raw.count(b"\n")  # at most one frame a line (bytes.count: no temporary array)
     cols = empty_columns(n_max, "candump")
     flags = np.zeros(n_max, dtype=np.uint8)
     lines = np.zeros(n_max, dtype=np.int64)

@@ -40,7 +40,7 @@ class FrameColumns:
     is_error: np.ndarray  # bool[N]
     is_remote: np.ndarray  # bool[N]
     length: np.ndarray  # int16[N]: payload bytes present
-    data: np.ndarray  # uint8[N, 64]
+    data: np.ndarray  # uint8[N, 64]; the bytes past a frame's length are not part of it (zero or as stored)
     format: str = ""
     #: The reader's position at frames where the time jumps (frame index -> "line N" / "byte N").
     positions: dict[int, str] = field(default_factory=dict)

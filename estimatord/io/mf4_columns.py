@@ -54,18 +54,22 @@ def _columns(mdf: Any) -> FrameColumns | None:
     if not np.all(np.isfinite(t)):
         return None
     n = len(t)
-    cols = empty_columns(n, "mf4")
-    cols.t_s[:] = t
-    cols.can_id[:] = np.asarray(samples["CAN_DataFrame.ID"]).astype(np.uint64) & 0x1FFFFFFF
+    cols = empty_columns(0, "mf4")
+    cols.t_s = t
+    cols.can_id = (np.asarray(samples["CAN_DataFrame.ID"]).astype(np.uint64) & 0x1FFFFFFF).astype(np.uint32)
     ide = "CAN_DataFrame.IDE"
-    cols.is_extended[:] = np.asarray(samples[ide]).astype(bool) if ide in fields else True
-    length = np.asarray(samples["CAN_DataFrame.DataLength"]).astype(np.int64)
+    cols.is_extended = np.asarray(samples[ide]).astype(bool) if ide in fields else np.ones(n, dtype=bool)
+    cols.is_error = np.zeros(n, dtype=bool)
+    cols.is_remote = np.zeros(n, dtype=bool)
     payload = np.asarray(samples["CAN_DataFrame.DataBytes"], dtype=np.uint8).reshape(n, -1)
-    width = min(payload.shape[1], MAX_PAYLOAD)
-    length = np.minimum(length, payload.shape[1])  # python-can slices the bytes to the length
-    keep = np.arange(width)[None, :] < length[:, None]
-    cols.data[:, :width] = np.where(keep, payload[:, :width], 0)
-    cols.length[:] = length
+    # python-can slices the bytes to the length; the bytes past it are not part of the frame (FrameColumns)
+    length = np.minimum(np.asarray(samples["CAN_DataFrame.DataLength"]).astype(np.int64), payload.shape[1])
+    cols.length = length.astype(np.int16)
+    if payload.shape[1] >= MAX_PAYLOAD:
+        cols.data = np.ascontiguousarray(payload[:, :MAX_PAYLOAD])
+    else:
+        cols.data = np.zeros((n, MAX_PAYLOAD), dtype=np.uint8)
+        cols.data[:, : payload.shape[1]] = payload
     cols.position_of = lambda frame: f"frame {frame + 1}"  # LogReader's: frames yielded so far
     return cols
 

@@ -24,7 +24,7 @@ from typing import Final
 import numpy as np
 from numba import njit
 
-from estimatord.io.frame_columns import FrameColumns, empty_columns
+from estimatord.io.frame_columns import FrameColumns, empty_columns, read_whole
 
 _BASE: Final = struct.Struct("<4sHHLL")  # python-can's OBJ_HEADER_BASE_STRUCT
 _CONTAINER: Final = struct.Struct("<H6xL4x")  # LOG_CONTAINER_STRUCT
@@ -121,7 +121,7 @@ def read_blf_columns(path: Path) -> FrameColumns | None:
     from can.io.blf import BLFParseError, BLFReader
 
     try:
-        raw = path.read_bytes()
+        raw = read_whole(path)
         with open(path, "rb") as f:
             reader = BLFReader(f)
             offset, start, declared = f.tell(), float(reader.start_timestamp), int(reader.file_size)

@@ -23,7 +23,7 @@ from typing import Final
 import numpy as np
 from numba import njit
 
-from estimatord.io.frame_columns import MAX_PAYLOAD, FrameColumns, empty_columns
+from estimatord.io.frame_columns import MAX_PAYLOAD, FrameColumns, empty_columns, read_whole
 
 # python-can's can/io/canutils.py (CAN_ERR_FLAG, CAN_ERR_BUSERROR): an error frame in candump's ID field.
 _CAN_ERR_FLAG: Final = 0x20000000
@@ -186,7 +186,7 @@ def _skip_spaces_back(buf: np.ndarray, end: int, start: int) -> int:
 def read_candump_columns(path: Path, gz: bool) -> FrameColumns | None:
     """The frames of a candump file as columns, or None where the file needs the frame reader."""
     try:
-        raw = path.read_bytes()
+        raw = read_whole(path)
         if gz:
             raw = gzip.decompress(raw)
     except (OSError, EOFError, zlib.error):

@@ -58,6 +58,19 @@ class FrameColumns:
         return self.position_of(frame) if self.position_of is not None else ""
 
 
+def read_whole(path: Path, chunk: int = 1 << 20) -> bytes:
+    """The file's bytes, read in chunks through the frame reader's byte-counting file (logs.py), so that an
+    unreadable region fails here as it fails there (OSError; the caller then lets the frame reader say
+    where)."""
+    from estimatord.io.logs import _CountingBinary
+
+    parts = []
+    with _CountingBinary(open(path, "rb")) as f:
+        while block := f.read(chunk):
+            parts.append(block)
+    return b"".join(parts)
+
+
 def empty_columns(n: int, fmt: str = "") -> FrameColumns:
     """Columns for ``n`` frames, zeroed."""
     return FrameColumns(

@@ -105,11 +105,21 @@ def add_max_drop_argument(p: argparse.ArgumentParser, consequence: str) -> None:
 
 
 def judge_decoder(decoder: Any, config: Config, max_drop_pct: float, summary: dict[str, Any]) -> list[str]:
-    """At the end of the frames (the absences still open are counted): every message's figures into
-    ``summary["messages"]`` (:meth:`MessageDiagnosis.as_dict`, worst first), and the problems
-    (:func:`message_problems`), returned and, when there are any, in ``summary["input_problems"]``."""
+    """At the end of the frames (the absences still open are counted): see :func:`judge_counters`."""
     decoder.close()
-    diagnoses = diagnose(decoder.message_counters, inputs_by_message(config))
+    return judge_counters(decoder.message_counters, config, max_drop_pct, summary)
+
+
+def judge_counters(
+    message_counters: Mapping[str, Mapping[str, int]], config: Config, max_drop_pct: float,
+    summary: dict[str, Any],
+) -> list[str]:
+    """Every message's figures into ``summary["messages"]`` (:meth:`MessageDiagnosis.as_dict`, worst
+    first), and the problems (:func:`message_problems`), returned and, when there are any, in
+    ``summary["input_problems"]``. A configured input message without counts was never seen."""
+    inputs = inputs_by_message(config)
+    counts = {name: message_counters.get(name, {}) for name in inputs}
+    diagnoses = diagnose(counts, inputs)
     summary["messages"] = {d.name: d.as_dict() for d in diagnoses}
     problems = message_problems(diagnoses, max_drop_pct)
     if problems:

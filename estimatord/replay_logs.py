@@ -37,21 +37,28 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-import multiprocessing as mp
 import os
 import sys
 import time
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Final, TextIO
+from typing import TYPE_CHECKING, Any, Final, TextIO, cast
 
 import numpy as np
 
-from estimatord.estimates_csv import write_estimates_csv
-from estimatord.message_diagnostics import DEFAULT_MAX_DROP_PCT, add_max_drop_argument, judge_decoder
+from estimatord.fleet.columnar import gradient_stats, write_estimates
+from estimatord.message_diagnostics import DEFAULT_MAX_DROP_PCT, add_max_drop_argument, judge_counters
 from estimatord.progress import ProgressBar
 from estimatord.replay_collector import MAX_GAP_S
+from estimatord.replay_runs import (
+    FileTask,
+    add_fleet_arguments,
+    check_config_once,
+    expand_logs,
+    replay_pool,
+    replay_serial,
+    write_summary,
+)
 from estimatord.replay_summary import FileResult, report_and_summary, segment_summary, summarise
 
 if TYPE_CHECKING:
@@ -94,6 +101,7 @@ def add_log_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="a mapped message never decoded or dropped too often is a warning, not a failure (exit 0)",
     )
+    add_fleet_arguments(p)
     p.add_argument(
         "--progress",
         choices=("auto", "always", "never"),
@@ -107,11 +115,11 @@ def add_log_arguments(p: argparse.ArgumentParser) -> None:
 # ---------------------------------------------------------------------------------------------------------
 
 
-def _csv_path(out: str, log: Path, many: bool) -> Path:
+def _csv_path(out: str, log: Path, many: bool, suffix: str = ".csv") -> Path:
     if "{stem}" in out:
         return Path(out.replace("{stem}", _stem(log)))
     if many:
-        return Path(out) / f"{_stem(log)}.csv"
+        return Path(out) / f"{_stem(log)}{suffix}"
     return Path(out)
 
 
@@ -131,7 +139,8 @@ def _init_worker(queue: Any) -> None:
 
 
 def _write_csv(
-    csv_path: str | None, frames: int, t_rel: np.ndarray, rows: np.ndarray, error: str | None
+    csv_path: str | None, frames: int, t_rel: np.ndarray, rows: np.ndarray, error: str | None,
+    fingerprint: str = "",
 ) -> tuple[str | None, str | None]:
     """Write the estimates (atomically); (the path written or None, the error with what went wrong)."""
     if csv_path is None:
@@ -140,7 +149,7 @@ def _write_csv(
         # Nothing read: an earlier run's output is worth more than a header-only table.
         return None, f"{error}; no frames read: {csv_path} left as it was"
     try:
-        write_estimates_csv(csv_path, t_rel, rows)
+        write_estimates(csv_path, t_rel, rows, fingerprint)  # .csv, or .parquet (fleet/columnar.py)
     except OSError as exc:
         return None, (error + "; " if error else "") + f"{csv_path}: cannot write the estimates: {exc}"
     return csv_path, error
@@ -157,52 +166,55 @@ def replay_file(
     max_gap_s: float | None = None,
     max_drop_pct: float = DEFAULT_MAX_DROP_PCT,
     calibration: str | None = None,
+    engine: str = "frame",
 ) -> FileResult:
     """Replay one log (in a worker process, or in-process for a single file). ``method`` overrides
     ``estimator.method`` (``--estimator``), ``max_gap_s`` the time jump that starts a segment,
-    ``max_drop_pct`` the share of a message's frames that may be dropped (``--max-drop-pct``)."""
+    ``max_drop_pct`` the share of a message's frames that may be dropped (``--max-drop-pct``), ``engine``
+    the replay: "frame" (frame by frame, the reference) or "vector" (columns,
+    :mod:`estimatord.fleet.vector_replay`)."""
     from estimatord.config import load_config
     from estimatord.io.logs import LogReader
-    from estimatord.pipeline import LIVE_FRAME_STAMP, TickPipeline
+    from estimatord.pipeline import TickPipeline
 
     wall0 = time.perf_counter()
     config = load_config(config_path, calibration=calibration)
     if method is not None and method != config.estimator.method:
         config = dataclasses.replace(config, estimator=dataclasses.replace(config.estimator, method=method))
     pipe = TickPipeline(config)
-    try:
-        reader = LogReader(log)
-    except (ValueError, OSError, ImportError) as exc:
-        return FileResult(log, None, {"file": log}, error=str(exc))
-
-    prog = reader.progress
-    pipe_t = [0.0]
     if on_progress is None and _progress_queue is not None:
         queue = _progress_queue
 
         def on_progress(i: int, frac: float, driven_s: float) -> None:
             queue.put((i, frac, driven_s))
 
-    def tick_progress(_n: int) -> None:
-        if on_progress is not None:
-            col_t = pipe_t[0]
-            on_progress(index, prog.fraction, col_t)
+    reader: Any
+    if engine == "vector":
+        from estimatord.fleet.vector_replay import replay_log_columns
 
-    res = pipe.replay(
-        _timed(reader, pipe_t),
-        on_progress=tick_progress,
-        stamp=LIVE_FRAME_STAMP,
-        max_gap_s=max_gap_s,
-        position=lambda: reader.position,
-    )
+        try:
+            res, counters, reader, by_message = replay_log_columns(pipe, log, max_gap_s)
+        except (ValueError, OSError, ImportError) as exc:
+            return FileResult(log, None, {"file": log}, error=str(exc))
+    else:
+        try:
+            reader = LogReader(log)
+        except (ValueError, OSError, ImportError) as exc:
+            return FileResult(log, None, {"file": log}, error=str(exc))
+        res = _replay_frames(pipe, reader, index, on_progress, max_gap_s)
+        counters, by_message = dict(pipe.decoder.counters), {}
     error = _replay_error(log, res, reader)
     t_rel = res.t_s - res.t_s[0] if len(res.t_s) else res.t_s
     v = np.nan_to_num(res.inputs[:, 0], nan=0.0) if len(res.t_s) else np.empty(0)
     distance = np.cumsum(np.abs(v)) * pipe.dt
     summary: dict[str, Any] = {"file": log, "format": reader.format, "frames": res.frames}
-    problems = judge_decoder(pipe.decoder, config, max_drop_pct, summary) if res.frames else []
-    summary.update(summarise(t_rel, res.rows, distance, pipe.dt, dict(pipe.decoder.counters)))
+    problems = _judge(pipe, config, max_drop_pct, by_message, engine, summary) if res.frames else []
+    summary.update(summarise(t_rel, res.rows, distance, pipe.dt, counters))
     summary["t0_log_s"] = float(res.t_s[0]) if len(res.t_s) else None
+    summary["fingerprint"] = config.fingerprint()
+    summary["gradient_stats"] = gradient_stats(res.rows)
+    if by_message:
+        summary["decoder_by_message"] = by_message
     summary["segments"] = len(res.segments)
     summary["segment_list"] = segment_summary(res.segments, summary["t0_log_s"] or 0.0)
     warnings = _time_warnings(log, res)
@@ -211,7 +223,7 @@ def replay_file(
     if reader.skipped_count:
         summary["skipped_lines"] = reader.skipped_count
     summary["mass_suspect_events"] = sum(1 for _, e in res.events if e.kind == "mass_suspect")
-    csv_path, error = _write_csv(csv_path, res.frames, t_rel, res.rows, error)
+    csv_path, error = _write_csv(csv_path, res.frames, t_rel, res.rows, error, config.fingerprint())
     if error is not None:
         summary["error"] = error
     summary["replay_wall_s"] = round(time.perf_counter() - wall0, 3)
@@ -227,7 +239,46 @@ def replay_file(
     return FileResult(log, csv_path, summary, error, plots, warnings, problems)
 
 
-def _replay_error(log: str, res: ReplayResult, reader: LogReader) -> str | None:
+def _judge(
+    pipe: Any, config: Any, max_drop_pct: float, by_message: dict[str, Any], engine: str, summary: Any
+) -> list[str]:
+    """The per-message verdict (message_diagnostics): from the frame path's decoder, whose absences are
+    closed at the end, or from the vector engine's counts (which have no absence count, ``timeout``)."""
+    if engine != "vector":
+        pipe.decoder.close()
+        by_message = pipe.decoder.message_counters
+    return judge_counters(by_message, config, max_drop_pct, summary)
+
+
+def _replay_frames(
+    pipe: Any,
+    reader: LogReader,
+    index: int,
+    on_progress: Callable[[int, float, float], None] | None,
+    max_gap_s: float | None,
+) -> ReplayResult:
+    """The frame-by-frame replay of one log (the reference path), progress reported as it goes."""
+    from estimatord.pipeline import LIVE_FRAME_STAMP
+
+    prog = reader.progress
+    pipe_t = [0.0]
+
+    def tick_progress(_n: int) -> None:
+        if on_progress is not None:
+            col_t = pipe_t[0]
+            on_progress(index, prog.fraction, col_t)
+
+    res = pipe.replay(
+        _timed(reader, pipe_t),
+        on_progress=tick_progress,
+        stamp=LIVE_FRAME_STAMP,
+        max_gap_s=max_gap_s,
+        position=lambda: reader.position,
+    )
+    return cast("ReplayResult", res)
+
+
+def _replay_error(log: str, res: ReplayResult, reader: Any) -> str | None:
     """What made the replay incomplete, naming the file and position; None when it read everything."""
     from estimatord.io.logs import LogFormatError
     from estimatord.replay_collector import ReplayInputError
@@ -280,20 +331,6 @@ def _timed(frames: Any, last_t: list[float]) -> Any:
 # ---------------------------------------------------------------------------------------------------------
 
 
-def _check_config_once(path: str | None, err: TextIO, calibration: str | None = None) -> int | None:
-    """Validate the configuration once (a bad one is one message, not one per log) and print its warnings
-    (e.g. a DBC loaded only leniently or after repairs); the exit status if it is unusable."""
-    from estimatord.config import ConfigError, load_config, report_config_error
-
-    try:
-        cfg = load_config(path, calibration=calibration)
-    except ConfigError as exc:
-        return report_config_error(exc, "estimatord replay", status=EXIT_USAGE, stream=err)
-    for warning in cfg.warnings:
-        print(f"warning: {warning}", file=err)
-    return None
-
-
 def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | None = None) -> int:
     """The LOG mode of ``estimatord replay``. Returns the exit status."""
     out = sys.stdout if out is None else out
@@ -302,23 +339,26 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     if max_gap_s is not None and not (math.isfinite(max_gap_s) and max_gap_s > 0):
         print(f"estimatord replay: --max-gap-s must be a positive number, not {max_gap_s}", file=err)
         return EXIT_USAGE
+    if getattr(args, "out_dir", None) is not None:
+        args.out = args.out_dir
     if not args.out:
         print("estimatord replay: --out is required (the estimates CSV; a folder for several logs)", file=err)
         return EXIT_USAGE
-    config_problem = _check_config_once(args.config, err, getattr(args, "calibration", None))
+    config_problem = check_config_once(args.config, err, EXIT_USAGE, getattr(args, "calibration", None))
     if config_problem is not None:
         return config_problem
-    logs, unusable = _expand_logs(args.logs)
+    logs, unusable = expand_logs(args.logs)
     if unusable:
         for problem in unusable:
             print(f"estimatord replay: {problem}", file=err)
         return EXIT_USAGE
     many = len(logs) > 1 or any(Path(p).is_dir() for p in args.logs)
     out_s = str(args.out)
-    csvs = [str(_csv_path(out_s, p, many)) for p in logs]
+    suffix = "." + getattr(args, "out_format", "csv")
+    csvs = [str(_csv_path(out_s, p, many, suffix)) for p in logs]
     if len(set(csvs)) != len(csvs) and "{stem}" not in out_s:
         # Several logs of one stem (drive.log, drive.blf): name each CSV after the whole file name.
-        csvs = [str(Path(out_s) / f"{p.name}.csv") for p in logs]
+        csvs = [str(Path(out_s) / f"{p.name}{suffix}") for p in logs]
     if len(set(csvs)) != len(csvs):
         print("estimatord replay: several logs would write the same CSV; give distinct names", file=err)
         return EXIT_USAGE
@@ -330,71 +370,31 @@ def run_logs(args: argparse.Namespace, out: TextIO | None = None, err: TextIO | 
     show = args.progress == "always" or (args.progress == "auto" and err.isatty())
     bar = ProgressBar(len(logs), [max(p.stat().st_size, 1) for p in logs], err, show)
     config_path = str(args.config) if args.config is not None else None
-    # replay_file's options after on_progress: --estimator, --max-gap-s, --max-drop-pct (0..100, argparse),
-    # --calibration
+    method = getattr(args, "estimator", None)
+    engine = getattr(args, "engine", "frame")
     max_drop_pct = getattr(args, "max_drop_pct", DEFAULT_MAX_DROP_PCT)
     cal_path = str(args.calibration) if getattr(args, "calibration", None) else None
-    options = (getattr(args, "estimator", None), max_gap_s, max_drop_pct, cal_path)
 
+    tasks: list[FileTask] = [
+        (i, str(p), config_path, csvs[i], report_dir, None, method, max_gap_s, max_drop_pct, cal_path, engine)
+        for i, p in enumerate(logs)
+    ]
     wall0 = time.perf_counter()
-    results: list[FileResult | None] = [None] * len(logs)
-    if jobs == 1:
-        for i, p in enumerate(logs):
-            results[i] = replay_file(i, str(p), config_path, csvs[i], report_dir, bar.update, *options)
-            bar.done += 1
+    dask_address = getattr(args, "dask", None)
+    if dask_address:
+        from estimatord.fleet.dask_run import replay_on_dask
+
+        results = replay_on_dask(dask_address, replay_file, tasks, bar)
+        jobs = len(logs)
+    elif jobs == 1:
+        results = replay_serial(tasks, bar)
     else:
-        ctx = mp.get_context("spawn")  # no fork of a process that may hold numba/LLVM threads
-        queue = ctx.Queue()
-        with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker, initargs=(queue,)) as pool:
-            futs: dict[Future[FileResult], int] = {
-                pool.submit(replay_file, i, str(p), config_path, csvs[i], report_dir, None, *options): i
-                for i, p in enumerate(logs)
-            }
-            pending = set(futs)
-            while pending:
-                done, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-                while not queue.empty():
-                    bar.update(*queue.get_nowait())
-                for f in done:
-                    results[futs[f]] = f.result()
-                    bar.done += 1
-                bar.update(0, bar.frac[0], bar.driven[0])
+        results = replay_pool(tasks, bar, jobs)
     bar.finish()
     wall = time.perf_counter() - wall0
     final = [r for r in results if r is not None]
     allow_missing = getattr(args, "allow_missing", False)
     errors = report_and_summary(final, report_dir, wall, jobs, out, err, allow_missing)
+    if getattr(args, "summary", None) is not None and not write_summary(args.summary, final, err):
+        return EXIT_USAGE
     return EXIT_LOG_ERROR if errors else EXIT_OK
-
-
-def _expand_logs(args: list[str]) -> tuple[list[Path], list[str]]:
-    """The LOG arguments as files: a directory stands for the logs in it (known suffixes, sorted by name, not
-    its subfolders). Returns (logs, problems), each problem naming its path."""
-    from estimatord.io.logs import FORMATS, LogOpenError, check_log_file, log_format
-
-    logs: list[Path] = []
-    problems = []
-    for arg in args:
-        p = Path(arg)
-        if p.is_dir():
-            inside = sorted(q for q in p.iterdir() if q.is_file() and _is_log_name(q, log_format))
-            if not inside:
-                known = ", ".join(sorted(FORMATS))
-                problems.append(f"{p}: is a directory with no log files ({known}, .gz for text)")
-            logs.extend(inside)
-            continue
-        try:
-            check_log_file(p)
-        except LogOpenError as exc:
-            problems.append(str(exc))  # names the file: "no such file", "cannot read"
-            continue
-        logs.append(p)
-    return logs, problems
-
-
-def _is_log_name(p: Path, log_format: Callable[[Path], Any]) -> bool:
-    try:
-        log_format(p)
-    except ValueError:
-        return False
-    return True

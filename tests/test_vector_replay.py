@@ -103,7 +103,9 @@ def _frame_path(config: Config, log: Path) -> tuple[ReplayResult, dict[str, int]
     pipe = TickPipeline(config)
     reader = LogReader(log)
     res = pipe.replay(reader, stamp=LIVE_FRAME_STAMP, position=lambda: reader.position)
-    return res, dict(pipe.decoder.counters)
+    # The frame path also counts each absence of a message ("timeout", message_diagnostics); the vector
+    # engine does not (its verdicts rest on the frame counts): every other count must agree.
+    return res, {k: n for k, n in pipe.decoder.counters.items() if k != "timeout"}
 
 
 def _same(a: ReplayResult, b: ReplayResult) -> None:
@@ -122,6 +124,7 @@ def test_vector_equals_frame_path(kind: str, fmt: str, config: Config, drives: d
     log = drives[f"{kind}.{fmt}"]
     ref, ref_counters = _frame_path(config, log)
     got, counters, cols, _by_msg = replay_log_columns(TickPipeline(config), str(log))
+    counters.pop("timeout", None)
     _same(ref, got)
     assert counters == ref_counters
     if fmt in ("log", "blf", "mf4") and kind != "faulty":
@@ -140,6 +143,7 @@ def test_vector_equals_frame_path(kind: str, fmt: str, config: Config, drives: d
 def test_damaged_log_same_error_and_estimates(config: Config, drives: dict[str, Path]) -> None:
     ref, ref_counters = _frame_path(config, drives["damaged.log"])
     got, counters, _cols, _by_msg = replay_log_columns(TickPipeline(config), str(drives["damaged.log"]))
+    counters.pop("timeout", None)
     assert ref.error is not None and "line 9001" in str(ref.error)
     _same(ref, got)
     assert counters == ref_counters

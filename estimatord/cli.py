@@ -21,12 +21,15 @@ SUBCOMMANDS: dict[str, str] = {
 }
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The parser with every subcommand, or with ``only`` that one (its module alone is imported: the
+    commands' modules import what they run, and ``run`` must not load the replay and simulator code)."""
     parser = argparse.ArgumentParser(prog="estimatord", description=__doc__)
     parser.add_argument("--version", action="version", version="estimatord 0.1.0")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for module in SUBCOMMANDS.values():
+    modules = [SUBCOMMANDS[only]] if only in SUBCOMMANDS else list(SUBCOMMANDS.values())
+    for module in modules:
         try:
             mod = importlib.import_module(f"estimatord.commands.{module}")
         except ModuleNotFoundError as exc:
@@ -38,8 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    words = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(words[0] if words else None)
+    args = parser.parse_args(words)
     func = args.func
     rc: int = func(args)
     return rc

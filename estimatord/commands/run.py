@@ -65,6 +65,10 @@ def add_parser(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # This process is the daemon: it never reads a log, so python-can comes without its MF4 reader.
+    from estimatord.io.can_import import import_can_without_mf4
+
+    import_can_without_mf4()
     from estimatord.daemon_options import DaemonOptions
 
     opts = DaemonOptions(state_file=args.state_file, time_scale=args.time_scale, duration_s=args.duration)

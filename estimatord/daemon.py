@@ -71,7 +71,10 @@ class Daemon:
         self.log = log if log is not None else get_logger("estimatord.daemon")
         self.notifier = self.options.notifier or SystemdNotifier()
         self.decoder = InputDecoder(config)
+        from estimatord.jit_status import core_compiles
+
         self._estimator_cls = Estimator
+        self._compiles_before = core_compiles()  # the kernels' first calls start with the estimator's init
         self.estimator = self._new_estimator()
         # One tick (snapshot, step, door/ignition feedback, published estimate): the same object replays logs.
         self.pipeline = TickPipeline(config, estimator=self.estimator, decoder=self.decoder)
@@ -159,6 +162,20 @@ class Daemon:
         self.broadcaster.probe(NO_ESTIMATE, self._status_health(), 0.0)
         return time.perf_counter() - t0
 
+    def _log_warm_up(self, seconds: float) -> None:
+        """Whether the kernels came from the cache (``estimatord warm-cache`` ran) or were compiled here."""
+        from estimatord.jit_status import core_compiles
+
+        compiled = core_compiles() - self._compiles_before
+        self.log.info("warmed_up", seconds=round(seconds, 3), jit="compiled" if compiled else "cache")
+        if compiled:
+            self.log.warning(
+                "jit_compiled_at_start",
+                seconds=round(seconds, 3),
+                signatures=compiled,
+                hint="run `estimatord warm-cache` with this NUMBA_CACHE_DIR before the service starts",
+            )
+
     # ------------------------------------------------------------------------------------------- running --
     async def run(self) -> int:
         loop = asyncio.get_running_loop()
@@ -186,7 +203,7 @@ class Daemon:
                 self.log.info("stopped_during_warmup", reason=self.stop_reason)
                 self.notifier.stopping()
                 return EXIT_OK
-            self.log.info("warmed_up", seconds=round(warm, 3))
+            self._log_warm_up(warm)
             return await self._run_loop()
         except Exception as exc:
             self.log.exception("fatal", error=repr(exc))

@@ -90,6 +90,10 @@ def test_unit_contract() -> None:
     # numba's JIT needs W+X memory: this must never be switched on.
     assert s["MemoryDenyWriteExecute"] == ["no"]
     assert any("NUMBA_CACHE_DIR=%C/estimatord" in e for e in s["Environment"])
+    # No compile on the road: the cache is warmed before every start, into the unit's own cache folder
+    # (writable under ProtectSystem=strict), and a failed warm-up does not stop the start ("-").
+    assert s["CacheDirectory"] == ["estimatord"] and s["ProtectSystem"] == ["strict"]
+    assert s["ExecStartPre"] == [f"-{INSTALL_PATH} warm-cache"]
     assert "BindsTo" not in s  # the daemon survives the interface going away (reconnects)
     # A config error (exit 2) must not restart-loop.
     assert s["RestartPreventExitStatus"] == ["2"]

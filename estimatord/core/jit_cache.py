@@ -55,6 +55,12 @@ def cache_folder(base: Path, core_dir: Path = _CORE_DIR) -> Path:
     return base / f"estimatord-{digest.hexdigest()[:16]}"
 
 
+def cache_base() -> Path:
+    """Where the content-addressed folders live: ``$NUMBA_CACHE_DIR`` (the unit's CacheDirectory), else the
+    package's __pycache__."""
+    return Path(os.environ.get("NUMBA_CACHE_DIR") or (_CORE_DIR / "__pycache__"))
+
+
 def enable_jit_cache() -> Path | None:
     """Give the core's jitted functions their content-addressed on-disk cache (idempotent). Returns the
     folder, or None (with a warning) when it cannot be created: the code then compiles in memory."""
@@ -63,7 +69,7 @@ def enable_jit_cache() -> Path | None:
 
     if _enabled:
         return _enabled[0]
-    base = Path(os.environ.get("NUMBA_CACHE_DIR") or (_CORE_DIR / "__pycache__"))
+    base = cache_base()
     target = cache_folder(base)
     try:
         target.mkdir(parents=True, exist_ok=True)

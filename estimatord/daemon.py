@@ -24,6 +24,7 @@ import math
 import os
 import signal
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -44,13 +45,15 @@ from estimatord.daemon_options import (
 )
 from estimatord.input_faults import FRAME_FAULT_KINDS, SIGNAL_FAULT_KINDS, InputFaultLog  # noqa: F401
 from estimatord.interruptible import run_unless_stopped
-from estimatord.io.bus import open_bus
+from estimatord.io.bus import log_receive_queue, open_bus
 from estimatord.io.notify import SystemdNotifier
 from estimatord.io.reconnect import LinkState, ManagedBus
 from estimatord.io.state import AlreadyRunning, InstanceLock
+from estimatord.jit_status import core_compiles, log_warm_up
 from estimatord.logging_setup import LogOnce, get_logger
 from estimatord.persistence import StateKeeper
 from estimatord.pipeline import RESTORE_CONFIRM_S, STANDSTILL_MPS, TickEvent, TickPipeline  # noqa: F401
+from estimatord.realtime import freeze_heap
 from estimatord.tick_guard import TickGuard
 from estimatord.ticker import RingStats, Ticker
 from estimatord.vocab.estimate import NO_ESTIMATE, Estimate
@@ -71,8 +74,6 @@ class Daemon:
         self.log = log if log is not None else get_logger("estimatord.daemon")
         self.notifier = self.options.notifier or SystemdNotifier()
         self.decoder = InputDecoder(config)
-        from estimatord.jit_status import core_compiles
-
         self._estimator_cls = Estimator
         self._compiles_before = core_compiles()  # the kernels' first calls start with the estimator's init
         self.estimator = self._new_estimator()
@@ -142,7 +143,8 @@ class Daemon:
         filters = self.decoder.can_filters
         if self.options.bus_factory is not None:
             return self.options.bus_factory(filters)
-        return open_bus(self.config.bus, filters, channel=self.channel, interface=self.interface)
+        on_queue = partial(log_receive_queue, self.log)
+        return open_bus(self.config.bus, filters, self.channel, self.interface, on_receive_queue=on_queue)
 
     def restore_state(self) -> None:
         """Seed the estimator from the persisted state if it belongs to this vehicle and is sane."""
@@ -160,21 +162,8 @@ class Daemon:
         x[IN_V] = 10.0
         scratch.step(x)
         self.broadcaster.probe(NO_ESTIMATE, self._status_health(), 0.0)
+        freeze_heap()  # start-up done: the collector leaves all of it alone
         return time.perf_counter() - t0
-
-    def _log_warm_up(self, seconds: float) -> None:
-        """Whether the kernels came from the cache (``estimatord warm-cache`` ran) or were compiled here."""
-        from estimatord.jit_status import core_compiles
-
-        compiled = core_compiles() - self._compiles_before
-        self.log.info("warmed_up", seconds=round(seconds, 3), jit="compiled" if compiled else "cache")
-        if compiled:
-            self.log.warning(
-                "jit_compiled_at_start",
-                seconds=round(seconds, 3),
-                signatures=compiled,
-                hint="run `estimatord warm-cache` with this NUMBA_CACHE_DIR before the service starts",
-            )
 
     # ------------------------------------------------------------------------------------------- running --
     async def run(self) -> int:
@@ -203,7 +192,7 @@ class Daemon:
                 self.log.info("stopped_during_warmup", reason=self.stop_reason)
                 self.notifier.stopping()
                 return EXIT_OK
-            self._log_warm_up(warm)
+            log_warm_up(self.log, warm, self._compiles_before)
             return await self._run_loop()
         except Exception as exc:
             self.log.exception("fatal", error=repr(exc))

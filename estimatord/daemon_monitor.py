@@ -90,6 +90,7 @@ class DaemonMonitor:
             "cpu_us_p99": rounded(cpu.p99_s * 1e6, 1),
             "cpu_us_max": rounded(cpu.max_s * 1e6, 1),
             "rx_frames": c.rx_frames,
+            "rx_kernel_drops": c.rx_kernel_drops,
             "tx_frames": c.tx_frames,
             "tx_dropped": c.tx_dropped,
             "reconnects": c.reconnects,

@@ -25,9 +25,16 @@ _USABLE = np.array(
 _TRUSTED = np.array([EstimateStatus.VALID, EstimateStatus.HELD], dtype=float)
 
 
+def _member(values: np.ndarray, of: np.ndarray) -> np.ndarray:
+    """``isin`` for a handful of statuses: one broadcast comparison (numpy's isin sorts: 30 µs on the
+    daemon's one-row tick, a tenth of its CPU)."""
+    found: np.ndarray = (values[:, None] == of).any(axis=1)
+    return found
+
+
 def status_or_fault(status: np.ndarray) -> np.ndarray:
     """Statuses as published: anything non-finite or unknown is FAULT."""
-    ok = np.isfinite(status) & np.isin(status, _KNOWN)
+    ok = np.isfinite(status) & _member(status, _KNOWN)
     return np.where(ok, status, float(EstimateStatus.FAULT))
 
 
@@ -47,14 +54,14 @@ class EstimateBuilder:
         out[:, E_MASS_STATUS] = status_or_fault(core_mass)
         out[:, E_GRAD_STATUS] = status_or_fault(out[:, E_GRAD_STATUS])
         # The last usable core mass status at or before each tick (carried in from the previous call).
-        usable = np.isin(core_mass, _USABLE)
+        usable = _member(core_mass, _USABLE)
         idx = np.where(usable, np.arange(len(out)), -1)
         last_idx = np.maximum.accumulate(idx) if len(out) else idx
         last = np.where(last_idx >= 0, core_mass[np.maximum(last_idx, 0)], self.last_usable_mass_status)
         held = (
             (core_mass == EstimateStatus.INVALID)
             & ((out[:, E_REASONS].astype(np.int64) & int(Reason.INPUT_INVALID)) != 0)
-            & np.isin(last, _TRUSTED)
+            & _member(last, _TRUSTED)
             & np.isfinite(out[:, E_MASS])
         )
         out[held, E_MASS_STATUS] = float(EstimateStatus.HELD)

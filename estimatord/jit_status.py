@@ -8,6 +8,7 @@ numba counts, per dispatcher, the signatures it found in its cache (hits) and th
 from __future__ import annotations
 
 import sys
+from typing import Any
 
 
 def core_compiles() -> int:
@@ -22,3 +23,16 @@ def core_compiles() -> int:
             if isinstance(obj, Dispatcher) and obj.py_func.__module__ == name:
                 total += sum(obj.stats.cache_misses.values())
     return total
+
+
+def log_warm_up(log: Any, seconds: float, compiles_before: int) -> None:
+    """The daemon's warm-up: kernels from the cache (``estimatord warm-cache`` ran) or compiled here."""
+    compiled = core_compiles() - compiles_before
+    log.info("warmed_up", seconds=round(seconds, 3), jit="compiled" if compiled else "cache")
+    if compiled:
+        log.warning(
+            "jit_compiled_at_start",
+            seconds=round(seconds, 3),
+            signatures=compiled,
+            hint="run `estimatord warm-cache` with this NUMBA_CACHE_DIR before the service starts",
+        )

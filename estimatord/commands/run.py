@@ -99,6 +99,7 @@ def main_run(
     from estimatord.daemon_options import EXIT_CONFIG, EXIT_FATAL, DaemonOptions
     from estimatord.io.state import read_state_key
     from estimatord.logging_setup import configure_logging, get_logger
+    from estimatord.realtime import event_loop
 
     try:
         config = load_config(config_path)
@@ -130,4 +131,5 @@ def main_run(
     except Exception as exc:
         log.exception("fatal", error=repr(exc), stage="construct")
         return EXIT_FATAL
-    return asyncio.run(daemon.run())
+    with asyncio.Runner(loop_factory=event_loop) as runner:  # select(): microsecond timers
+        return runner.run(daemon.run())

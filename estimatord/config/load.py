@@ -91,7 +91,7 @@ def build_config(ctx: LoadContext, raw: Any, path: Path | None) -> Config:
 
 def _build_settings(ctx: LoadContext, raw: Mapping[str, Any]) -> dict[str, Any]:
     """The sections that need no DBC, and the DBC files, in the order their problems are listed."""
-    s: dict[str, Any] = {"bus": ctx.build_dataclass(BusConfig, ctx.section(raw, "bus"), "bus")}
+    s: dict[str, Any] = {"bus": _build_ranged(ctx, raw, BusConfig, "bus")}
     s["dbc_paths"] = ctx.load_dbcs(raw.get("dbc"))
     s["vehicle"] = build_vehicle(ctx, ctx.section(raw, "vehicle", required=True))
     estimator = _build_ranged(ctx, raw, EstimatorSettings, "estimator")

@@ -18,6 +18,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Final
 
+from estimatord.config.schema import BusConfig
 from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
 from estimatord.vocab.vehicle import VehicleParams
 
@@ -142,7 +143,14 @@ VEHICLE_ITEM_RANGES: Final[Mapping[str, Range]] = {
     "gear_equivalent_mass_kg": _nonneg(1e5),
 }
 
+BUS_RANGES: Final[Mapping[str, Range]] = {
+    "bitrate": Range(10_000.0, 1_000_000.0),  # ISO 11898: classic CAN and CAN FD's arbitration phase
+    # The kernel's floor is ~2 KiB (SOCK_MIN_RCVBUF); 64 MiB is far beyond a minute of a full 1 Mbit/s bus.
+    "receive_buffer_bytes": Range(4096.0, 67_108_864.0),
+}
+
 SECTION_RANGES: Final[Mapping[str, tuple[type, Mapping[str, Range]]]] = {
+    "bus": (BusConfig, BUS_RANGES),
     "estimator": (EstimatorSettings, ESTIMATOR_RANGES),
     "supervisor": (SupervisorSettings, SUPERVISOR_RANGES),
     "output": (OutputSettings, OUTPUT_RANGES),

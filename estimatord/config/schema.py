@@ -42,6 +42,9 @@ class BusConfig:
     bitrate: int = 500_000
     fd: bool = False
     data_bitrate: int | None = None  # CAN FD data phase; None = same as bitrate / set by the interface
+    #: socketcan's receive queue (SO_RCVBUF; the kernel doubles it, capped by net.core.rmem_max): frames wait
+    #: here between ticks. 128 KiB stays under the default rmem_max and holds ~170 frames (~768 B each).
+    receive_buffer_bytes: int = 131_072
 
 
 @dataclass(frozen=True)

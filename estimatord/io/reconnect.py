@@ -49,6 +49,12 @@ CAN_EFF_MASK = 0x1FFFFFFF
 CAN_SFF_MASK = 0x000007FF
 #: struct can_frame (linux/can.h): id, dlc, 3 pad bytes, 8 data bytes.
 _FRAME = struct.Struct("=IB3x8s")
+#: asm-generic/socket.h; its control message is the socket's drop count so far, a u32.
+SO_RXQ_OVFL = 40
+_DROPS = struct.Struct("=I")
+#: Room for python-can's SO_TIMESTAMPNS (a struct timespec, it switches it on) before the drop count: with
+#: less, the kernel truncates the drop count away.
+_ANCILLARY_BYTES = socket.CMSG_SPACE(16) + socket.CMSG_SPACE(_DROPS.size)
 CAN_ERR_BUSOFF = 0x00000040
 CAN_ERR_RESTARTED = 0x00000100
 IFF_UP = 0x1
@@ -70,6 +76,8 @@ class BusCounters:
     link_faults: int = 0
     reconnects: int = 0
     bus_off: int = 0
+    #: Frames the kernel dropped because the socket's receive queue was full (SO_RXQ_OVFL), all sockets.
+    rx_kernel_drops: int = 0
     last_fault: str = ""
     extra: dict[str, int] = field(default_factory=dict)
 
@@ -159,6 +167,7 @@ class ManagedBus:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._ifindex: int | None = None
         self._raw: socket.socket | None = None
+        self._raw_drops = 0  # the open socket's kernel drop count as last seen
         self._stopped = False
         self.up_event = asyncio.Event()
 
@@ -257,6 +266,7 @@ class ManagedBus:
         ):
             raw.setblocking(False)
             self._raw = raw
+            self._raw_drops = 0
         return None
 
     def _close(self) -> None:
@@ -318,12 +328,17 @@ class ManagedBus:
         # One clock read per wake-up, not per frame (a system call each inside user-mode Linux): every frame
         # of the batch had arrived by then. Received frames carry this loop time as their timestamp.
         now = self._now()
+        ancillary: list[tuple[int, int, bytes]] = []
         try:
             for _ in range(limit):
                 try:
-                    data = sock.recv(16)
+                    data, anc, _flags, _addr = sock.recvmsg(16, _ANCILLARY_BYTES)
                 except BlockingIOError:
-                    return
+                    break
+                if anc:
+                    # The socket's drops so far when this frame was queued (present once there are any):
+                    # the batch's last frame carries the latest.
+                    ancillary = anc
                 if len(data) != 16:
                     continue  # CAN FD frame on a classic socket cannot happen; ignore anything else
                 ident, dlc, payload = _FRAME.unpack(data)
@@ -342,6 +357,14 @@ class ManagedBus:
                 self._deliver(msg, now)
         except OSError as exc:
             self._on_rx_error(exc)
+        self._count_drops(ancillary)
+
+    def _count_drops(self, ancillary: list[tuple[int, int, bytes]]) -> None:
+        for level, kind, payload in ancillary:
+            if level == socket.SOL_SOCKET and kind == SO_RXQ_OVFL and len(payload) >= _DROPS.size:
+                (seen,) = _DROPS.unpack_from(payload)
+                self.counters.rx_kernel_drops += (seen - self._raw_drops) & 0xFFFFFFFF
+                self._raw_drops = seen
 
     def _deliver(self, msg: can.Message, now: float | None = None) -> None:
         if msg.is_error_frame:

@@ -53,7 +53,7 @@ from estimatord.jit_status import core_compiles, log_warm_up
 from estimatord.logging_setup import LogOnce, get_logger
 from estimatord.persistence import StateKeeper
 from estimatord.pipeline import RESTORE_CONFIRM_S, STANDSTILL_MPS, TickEvent, TickPipeline  # noqa: F401
-from estimatord.realtime import freeze_heap
+from estimatord.realtime import settle_after_start
 from estimatord.tick_guard import TickGuard
 from estimatord.ticker import RingStats, Ticker
 from estimatord.vocab.estimate import NO_ESTIMATE, Estimate
@@ -162,7 +162,7 @@ class Daemon:
         x[IN_V] = 10.0
         scratch.step(x)
         self.broadcaster.probe(NO_ESTIMATE, self._status_health(), 0.0)
-        freeze_heap()  # start-up done: the collector leaves all of it alone
+        self.settled = settle_after_start()  # start-up done: heap frozen, LLVM's pages given back
         return time.perf_counter() - t0
 
     # ------------------------------------------------------------------------------------------- running --
@@ -192,7 +192,7 @@ class Daemon:
                 self.log.info("stopped_during_warmup", reason=self.stop_reason)
                 self.notifier.stopping()
                 return EXIT_OK
-            log_warm_up(self.log, warm, self._compiles_before)
+            log_warm_up(self.log, warm, self._compiles_before, **self.settled)
             return await self._run_loop()
         except Exception as exc:
             self.log.exception("fatal", error=repr(exc))

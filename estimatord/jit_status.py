@@ -25,10 +25,10 @@ def core_compiles() -> int:
     return total
 
 
-def log_warm_up(log: Any, seconds: float, compiles_before: int) -> None:
+def log_warm_up(log: Any, seconds: float, compiles_before: int, **settled: int) -> None:
     """The daemon's warm-up: kernels from the cache (``estimatord warm-cache`` ran) or compiled here."""
     compiled = core_compiles() - compiles_before
-    log.info("warmed_up", seconds=round(seconds, 3), jit="compiled" if compiled else "cache")
+    log.info("warmed_up", seconds=round(seconds, 3), jit="compiled" if compiled else "cache", **settled)
     if compiled:
         log.warning(
             "jit_compiled_at_start",

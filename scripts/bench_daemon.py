@@ -2,9 +2,13 @@
 """Figures of the running daemon (issue 5): CPU per tick, tick jitter, input-frame-to-output latency,
 start-to-READY with a cold and a warm numba cache, resident memory after long driving.
 
+    .venv/bin/python scripts/bench_daemon.py native [--tree /work/main] [--drive-s 300] [--load-s 120]
     .venv/bin/python scripts/bench_daemon.py virtual [--drive-s 300] [--hour-speed 10] [--skip-hour]
     scripts/with-vcan .venv/bin/python scripts/bench_daemon.py vcan [--drive-s 120] [--speed 1]
 
+``native`` (issue 15; :mod:`bench_native`): the daemon as its own process, traffic from another process at
+the reference car's rate and at 100 % of a 500 kbit/s bus, an hour of driving time-scaled, start to READY
+primed and fresh; every phase for each ``--tree`` (source tree on PYTHONPATH), side by side.
 ``virtual``: natively, the daemon in this process on python-can's in-process virtual bus, fed the simulator's
 traffic by a player in the same process (so process CPU includes the player; the per-tick figure is the
 control task's own thread time, and decoding is timed separately). ``vcan``: the daemon as its own process
@@ -385,7 +389,11 @@ def bench_vcan(args: argparse.Namespace) -> dict[str, Any]:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("mode", choices=("virtual", "vcan"))
+    ap.add_argument("mode", choices=("native", "virtual", "vcan"))
+    ap.add_argument("--tree", action="append", help="native: a source tree to measure (repeat; default this)")
+    ap.add_argument("--load-s", type=float, default=120.0, help="native: seconds of the 100 %% load phase")
+    ap.add_argument("--skip-load", action="store_true", help="native: no reference-rate or full-load phase")
+    ap.add_argument("--skip-ready", action="store_true", help="native: no start-to-READY phase")
     ap.add_argument("--drive-s", type=float, default=300.0, help="seconds of driving for the timing run")
     ap.add_argument("--scenario", default="rural")
     ap.add_argument("--seed", type=int, default=1)
@@ -395,6 +403,14 @@ def main() -> int:
     ap.add_argument("--only-hour", action="store_true")
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
+    if args.mode == "native":
+        from bench_native import bench_native, print_table
+
+        native = bench_native(args)
+        print_table(native)
+        if args.json is not None:
+            args.json.write_text(json.dumps(native, indent=1, default=str))
+        return 0
     out = bench_virtual(args) if args.mode == "virtual" else bench_vcan(args)
     for k, v in out.items():
         if isinstance(v, float):

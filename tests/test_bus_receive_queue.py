@@ -14,6 +14,7 @@ import struct
 from pathlib import Path
 from typing import Any
 
+import can
 import pytest
 import yaml
 
@@ -130,3 +131,36 @@ def test_receive_buffer_out_of_range_is_refused(tmp_path: Path, value: int) -> N
     assert ei.value.errors == [
         f"{p}: bus.receive_buffer_bytes: {value:g} is outside the legal range [4096, 6.71089e+07]"
     ]
+
+
+class _SoftwareFilteredBus:
+    """A python-can bus that filters in the process: ``recv(0)`` gives None for a rejected frame although
+    more are queued on its descriptor (one byte per queued frame here)."""
+
+    def __init__(self, script: list[int | None]) -> None:
+        self.script = script
+        self.queued, feed = socket.socketpair()
+        self.queued.setblocking(False)
+        with feed:
+            feed.send(b"x" * len(script))
+
+    def fileno(self) -> int:
+        return self.queued.fileno()
+
+    def recv(self, timeout: float) -> Any:
+        assert timeout == 0
+        if not self.script:
+            return None
+        self.queued.recv(1)
+        ident = self.script.pop(0)
+        return None if ident is None else can.Message(arbitration_id=ident, data=b"\x01")
+
+
+def test_a_frame_rejected_by_python_cans_filter_does_not_end_the_drain() -> None:
+    got: list[int] = []
+    bus = _SoftwareFilteredBus([0x101, None, None, 0x102, None, 0x103])
+    mb = _reader(None, got)
+    mb.bus, mb._raw, mb._fd = bus, None, bus.fileno()  # type: ignore[assignment]
+    mb.poll()
+    assert got == [0x101, 0x102, 0x103] and bus.script == []
+    bus.queued.close()

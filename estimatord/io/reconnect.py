@@ -25,6 +25,7 @@ import asyncio
 import contextlib
 import enum
 import errno
+import select
 import socket
 import struct
 import time
@@ -168,6 +169,7 @@ class ManagedBus:
         self._ifindex: int | None = None
         self._raw: socket.socket | None = None
         self._raw_drops = 0  # the open socket's kernel drop count as last seen
+        self._fd = -1  # the open bus's file descriptor, -1 if it has none
         self._stopped = False
         self.up_event = asyncio.Event()
 
@@ -257,6 +259,7 @@ class ManagedBus:
         fd = -1
         with contextlib.suppress(NotImplementedError, AttributeError, OSError):
             fd = bus.fileno()
+        self._fd = fd
         raw = getattr(bus, "socket", None)
         if (
             self.interface == "socketcan"
@@ -315,7 +318,11 @@ class ManagedBus:
             for _ in range(limit):
                 msg = bus.recv(0)
                 if msg is None:
-                    return
+                    # python-can's recv(0) also returns None after a frame its software filter rejected
+                    # (udp_multicast, most vendor interfaces): empty only if nothing more is readable.
+                    if self._fd < 0 or not select.select([self._fd], [], [], 0)[0]:
+                        return
+                    continue
                 self._deliver(msg, now)
         except (can.CanError, OSError, ValueError) as exc:
             self._on_rx_error(exc)

@@ -39,10 +39,11 @@ import yaml
 
 REPO = Path(__file__).resolve().parents[1]
 BUS_BITS_PER_S = 500_000
+UDP_MULTICAST_PORT = 43113  # python-can 4.6.1's default (can/interfaces/udp_multicast/bus.py)
 FILLER_IDS = range(0x600, 0x700)  # none of them an input or output of the reference configuration
 
 
-def frame_bits(dlc: int) -> int:
+def frame_bits(dlc: Any) -> Any:
     """A classic standard frame's bits on the wire without stuffing, interframe space included."""
     return 47 + 8 * dlc
 
@@ -79,22 +80,29 @@ def build_traffic(drive_s: float, scenario: str, seed: int, load_pct: float | No
 
 
 def play(path: str, channel: str, speed: float) -> None:
-    """The traffic process: send each frame at its time / ``speed`` (sleeping while ahead)."""
+    """The traffic process: send each frame at its time / ``speed`` (sleeping while ahead). The datagrams are
+    python-can's udp_multicast format, packed before the clock starts, so the player keeps up with a full
+    bus on a busy machine; sent to the group on the interface's port, as its ``send`` does."""
     import can
+    from can.interfaces.udp_multicast.utils import pack_message
 
     tr = np.load(path)
     t, ids, dlc, data = tr["t"] / speed, tr["id"], tr["dlc"], tr["data"]
-    bus = can.Bus(interface="udp_multicast", channel=channel)
+    payloads = [
+        pack_message(can.Message(arbitration_id=int(i), data=bytes(d[: int(n)]), is_extended_id=False))
+        for i, n, d in zip(ids, dlc, data, strict=True)
+    ]
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_TTL, 1)
+    to = (channel, UDP_MULTICAST_PORT)
+    print("playing", flush=True)  # the bench's CPU and wall clocks start now
     start = time.monotonic()
-    try:
-        for i in range(t.size):
+    with sock:
+        for i, payload in enumerate(payloads):
             ahead = t[i] - (time.monotonic() - start)
             if ahead > 0.0005:
                 time.sleep(ahead)
-            n = int(dlc[i])
-            bus.send(can.Message(arbitration_id=int(ids[i]), data=bytes(data[i, :n]), is_extended_id=False))
-    finally:
-        bus.shutdown()
+            sock.sendto(payload, to)
 
 
 # ------------------------------------------------------------------------------------------ processes --
@@ -177,14 +185,18 @@ def traffic_phase(
 ) -> dict[str, Any]:
     """One daemon, one player process: CPU share, lateness windows, frames, RSS."""
     channel = _multicast_group()
+    with np.load(traffic) as tr:
+        n_frames, bits = int(tr["id"].size), float(np.sum(frame_bits(tr["dlc"])))
     argv = ["--config", str(bench_config(tmp, 40.0)), "--interface", "udp_multicast", "--channel", channel]
     argv += ["--time-scale", str(speed), "--state-file", str(tmp / f"s-{random.getrandbits(32):08x}.json")]
     d = Daemon(tree, tmp, argv, env)
     d.wait_ready()
     time.sleep(1.0)
     pid = d.proc.pid
+    play_cmd = [sys.executable, __file__, "play", str(traffic), channel, str(speed)]
+    player = subprocess.Popen(play_cmd, stdout=subprocess.PIPE, text=True)
+    assert player.stdout is not None and player.stdout.readline().strip() == "playing"
     cpu0, wall0 = proc_cpu_s(pid), time.monotonic()
-    player = subprocess.Popen([sys.executable, __file__, "play", str(traffic), channel, str(speed)])
     rss: list[tuple[float, float]] = []
     while player.poll() is None:
         time.sleep(rss_every_s or 1.0)
@@ -214,6 +226,9 @@ def traffic_phase(
         "rss_file_mb": mem["RssFile"],
         "rss_series": rss,
         "wall_s": wall1 - wall0,
+        # What the player achieved (on a busy machine it may fall behind the traffic's own times).
+        "offered_frames_per_s": n_frames / (wall1 - wall0),
+        "offered_bus_load_pct": 100.0 * bits / (wall1 - wall0) / BUS_BITS_PER_S,
     }
 
 

@@ -307,15 +307,22 @@ def bench_vcan(args: argparse.Namespace) -> dict[str, Any]:
         if shutil.which(tool) is None:
             raise SystemExit(f"{tool} (can-utils) is needed")
     cfg = load_config(None)
-    res = make_drive(cfg, args.drive_s, args.scenario, args.seed)
     speed = args.speed
     tmp = Path(tempfile.mkdtemp(prefix="estimatord-bench-"))
     log = tmp / "drive.log"
-    with log.open("w") as f:
-        for m in iter_frames(res.ecu_values, res.schedules, res.dt_s, cfg):
-            f.write(
-                f"({1000.0 + m.timestamp / speed:.6f}) vcan0 {m.arbitration_id:03X}#{m.data.hex().upper()}\n"
-            )
+    if args.load_pct is not None:  # the drive plus filler frames (IDs nobody reads) to this bus load
+        from bench_native import build_traffic
+
+        tr = build_traffic(args.drive_s, args.scenario, args.seed, args.load_pct)
+        with log.open("w") as f:
+            for t, i, n, d in zip(tr["t"], tr["id"], tr["dlc"], tr["data"], strict=True):
+                f.write(f"({1000.0 + t / speed:.6f}) vcan0 {int(i):03X}#{bytes(d[: int(n)]).hex().upper()}\n")
+    else:
+        res = make_drive(cfg, args.drive_s, args.scenario, args.seed)
+        with log.open("w") as f:
+            for m in iter_frames(res.ecu_values, res.schedules, res.dt_s, cfg):
+                stamp = 1000.0 + m.timestamp / speed
+                f.write(f"({stamp:.6f}) vcan0 {m.arbitration_id:03X}#{m.data.hex().upper()}\n")
     sock_path = str(tmp / "notify.sock")
     s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     s.bind(sock_path)
@@ -378,11 +385,17 @@ def bench_vcan(args: argparse.Namespace) -> dict[str, Any]:
         "jitter_ms_p99": st.get("lateness_ms_p99"),
         "jitter_ms_max": st.get("lateness_ms_max"),
         "frames_in": st.get("rx_frames"),
+        "rx_kernel_drops": st.get("rx_kernel_drops"),
+        "load_pct_asked": args.load_pct,
         "rss_mb_after_ready": rss_start,
         "rss_mb_end": rss_end,
     }
     out.update(latency_stats(frames, {m.frame_id for m in cfg.input_messages()}))
-    out.update(startup_figures(["--channel", "vcan0"]))
+    if frames:  # what canplayer achieved on the bus (candump saw every frame, the daemon's too)
+        span = frames[-1][0] - frames[0][0]
+        out["bus_frames_per_s"] = len(frames) / span if span > 0 else float("nan")
+    if not args.skip_startup:
+        out.update(startup_figures(["--channel", "vcan0"]))
     shutil.rmtree(tmp, ignore_errors=True)
     return out
 
@@ -394,6 +407,8 @@ def main() -> int:
     ap.add_argument("--load-s", type=float, default=120.0, help="native: seconds of the 100 %% load phase")
     ap.add_argument("--skip-load", action="store_true", help="native: no reference-rate or full-load phase")
     ap.add_argument("--skip-ready", action="store_true", help="native: no start-to-READY phase")
+    ap.add_argument("--load-pct", type=float, default=None, help="vcan: filler frames up to this bus load")
+    ap.add_argument("--skip-startup", action="store_true", help="vcan: no start-to-READY figures")
     ap.add_argument("--drive-s", type=float, default=300.0, help="seconds of driving for the timing run")
     ap.add_argument("--scenario", default="rural")
     ap.add_argument("--seed", type=int, default=1)

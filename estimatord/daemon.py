@@ -76,6 +76,7 @@ class Daemon:
         self.decoder = InputDecoder(config)
         self._estimator_cls = Estimator
         self._compiles_before = core_compiles()  # the kernels' first calls start with the estimator's init
+        self.settled: dict[str, int] = {}  # what the end of the warm-up did (settle_after_start)
         self.estimator = self._new_estimator()
         # One tick (snapshot, step, door/ignition feedback, published estimate): the same object replays logs.
         self.pipeline = TickPipeline(config, estimator=self.estimator, decoder=self.decoder)

@@ -19,8 +19,8 @@ import pytest
 import yaml
 
 from estimatord.config import ConfigError, load_config
-from estimatord.io.bus import ReceiveQueue, log_receive_queue, tune_receive_queue
-from estimatord.io.reconnect import _FRAME, SO_RXQ_OVFL, ManagedBus
+from estimatord.io.bus import SO_RXQ_OVFL, ReceiveQueue, log_receive_queue, tune_receive_queue
+from estimatord.io.reconnect import _FRAME, ManagedBus
 from estimatord.logging_setup import get_logger
 
 REFERENCE = Path(__file__).resolve().parents[1] / "config" / "reference.yaml"

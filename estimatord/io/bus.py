@@ -20,7 +20,8 @@ import can
 
 from estimatord.config import BusConfig
 
-#: asm-generic/socket.h (Python's socket module does not name it).
+#: asm-generic/socket.h (Python's socket module does not name it); the kernel then attaches the socket's
+#: drop count so far (a u32) to every frame it queues after a drop.
 SO_RXQ_OVFL: Final = 40
 
 

@@ -36,6 +36,8 @@ from typing import Any
 
 import can
 
+from estimatord.io.bus import SO_RXQ_OVFL
+
 #: errno values that mean "this socket's interface is gone or down": reconnect. Others (ENOBUFS: transmit
 #: queue full) are counted but do not tear the bus down.
 _LINK_ERRNOS = frozenset(
@@ -50,8 +52,7 @@ CAN_EFF_MASK = 0x1FFFFFFF
 CAN_SFF_MASK = 0x000007FF
 #: struct can_frame (linux/can.h): id, dlc, 3 pad bytes, 8 data bytes.
 _FRAME = struct.Struct("=IB3x8s")
-#: asm-generic/socket.h; its control message is the socket's drop count so far, a u32.
-SO_RXQ_OVFL = 40
+#: SO_RXQ_OVFL's control message: the socket's drop count so far.
 _DROPS = struct.Struct("=I")
 #: Room for python-can's SO_TIMESTAMPNS (a struct timespec, it switches it on) before the drop count: with
 #: less, the kernel truncates the drop count away.

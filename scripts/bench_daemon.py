@@ -394,6 +394,8 @@ def bench_vcan(args: argparse.Namespace) -> dict[str, Any]:
     if frames:  # what canplayer achieved on the bus (candump saw every frame, the daemon's too)
         span = frames[-1][0] - frames[0][0]
         out["bus_frames_per_s"] = len(frames) / span if span > 0 else float("nan")
+        inputs = {m.frame_id for m in cfg.input_messages()}
+        out["bus_input_frames"] = sum(1 for _, i in frames if i in inputs)  # compare: frames_in + drops
     if not args.skip_startup:
         out.update(startup_figures(["--channel", "vcan0"]))
     shutil.rmtree(tmp, ignore_errors=True)

@@ -386,6 +386,8 @@ def bench_vcan(args: argparse.Namespace) -> dict[str, Any]:
         "jitter_ms_max": st.get("lateness_ms_max"),
         "frames_in": st.get("rx_frames"),
         "rx_kernel_drops": st.get("rx_kernel_drops"),
+        "reconnects": st.get("reconnects"),
+        "bus_state_events": [json.loads(x).get("state") for x in out_text.splitlines() if '"bus_state"' in x],
         "load_pct_asked": args.load_pct,
         "rss_mb_after_ready": rss_start,
         "rss_mb_end": rss_end,

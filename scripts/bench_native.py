@@ -79,6 +79,17 @@ def build_traffic(drive_s: float, scenario: str, seed: int, load_pct: float | No
     }
 
 
+def repeat_to(tr: dict[str, np.ndarray], total_s: float) -> dict[str, np.ndarray]:
+    """One drive's frames over and over, times continuing, up to ``total_s`` (a scenario's route ends
+    sooner than an hour)."""
+    cycle = float(tr["t"][-1]) + 0.01
+    n = int(np.ceil(total_s / cycle))
+    out = {k: np.concatenate([v] * n) for k, v in tr.items()}
+    out["t"] = np.concatenate([tr["t"] + i * cycle for i in range(n)])
+    keep = out["t"] <= total_s
+    return {k: v[keep] for k, v in out.items()}
+
+
 def play(path: str, channel: str, speed: float) -> None:
     """The traffic process: send each frame at its time / ``speed`` (sleeping while ahead). The datagrams are
     python-can's udp_multicast format, packed before the clock starts, so the player keeps up with a full
@@ -282,7 +293,7 @@ def bench_native(args: Any) -> dict[str, Any]:
         phases += [("reference", ref, 1.0, None), ("full_load", full, 1.0, None)]
     if not args.skip_hour:
         hour = tmp / "hour.npz"
-        np.savez(hour, **build_traffic(3600.0, args.scenario, args.seed, None))
+        np.savez(hour, **repeat_to(build_traffic(args.drive_s, args.scenario, args.seed, None), 3600.0))
         phases.append(("hour", hour, args.hour_speed, 600.0 / args.hour_speed))
     for name, path, speed, rss_every in phases:
         for t in trees:  # alternating: the trees share the machine's state of the moment

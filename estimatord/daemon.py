@@ -24,6 +24,7 @@ import math
 import os
 import signal
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -45,14 +46,16 @@ from estimatord.daemon_options import (
 )
 from estimatord.input_faults import FRAME_FAULT_KINDS, SIGNAL_FAULT_KINDS, InputFaultLog  # noqa: F401
 from estimatord.interruptible import run_unless_stopped
-from estimatord.io.bus import open_bus
+from estimatord.io.bus import log_receive_queue, open_bus
 from estimatord.io.notify import SystemdNotifier
 from estimatord.io.reconnect import LinkState, ManagedBus
 from estimatord.io.state import AlreadyRunning, InstanceLock
+from estimatord.jit_status import core_compiles, log_warm_up
 from estimatord.logging_setup import LogOnce, get_logger
 from estimatord.message_diagnostics import inputs_by_message
 from estimatord.persistence import StateKeeper
 from estimatord.pipeline import RESTORE_CONFIRM_S, STANDSTILL_MPS, TickEvent, TickPipeline  # noqa: F401
+from estimatord.realtime import settle_after_start
 from estimatord.tick_guard import TickGuard
 from estimatord.ticker import RingStats, Ticker
 from estimatord.vocab.estimate import NO_ESTIMATE, Estimate
@@ -74,6 +77,8 @@ class Daemon:
         self.notifier = self.options.notifier or SystemdNotifier()
         self.decoder = InputDecoder(config)
         self._estimator_cls = Estimator
+        self._compiles_before = core_compiles()  # the kernels' first calls start with the estimator's init
+        self.settled: dict[str, int] = {}  # what the end of the warm-up did (settle_after_start)
         self.estimator = self._new_estimator()
         # One tick (snapshot, step, door/ignition feedback, published estimate): the same object replays logs.
         self.pipeline = TickPipeline(config, estimator=self.estimator, decoder=self.decoder)
@@ -142,7 +147,8 @@ class Daemon:
         filters = self.decoder.can_filters
         if self.options.bus_factory is not None:
             return self.options.bus_factory(filters)
-        return open_bus(self.config.bus, filters, channel=self.channel, interface=self.interface)
+        on_queue = partial(log_receive_queue, self.log)
+        return open_bus(self.config.bus, filters, self.channel, self.interface, on_receive_queue=on_queue)
 
     def restore_state(self) -> None:
         """Seed the estimator from the persisted state if it belongs to this vehicle and is sane."""
@@ -160,6 +166,7 @@ class Daemon:
         x[IN_V] = 10.0
         scratch.step(x)
         self.broadcaster.probe(NO_ESTIMATE, self._status_health(), 0.0)
+        self.settled = settle_after_start()  # start-up done: heap frozen, LLVM's pages given back
         return time.perf_counter() - t0
 
     # ------------------------------------------------------------------------------------------- running --
@@ -193,7 +200,7 @@ class Daemon:
                 self.log.info("stopped_during_warmup", reason=self.stop_reason)
                 self.notifier.stopping()
                 return EXIT_OK
-            self.log.info("warmed_up", seconds=round(warm, 3))
+            log_warm_up(self.log, warm, self._compiles_before, **self.settled)
             return await self._run_loop()
         except Exception as exc:
             self.log.exception("fatal", error=repr(exc))

@@ -69,6 +69,10 @@ def add_parser(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # This process is the daemon: it never reads a log, so python-can comes without its MF4 reader.
+    from estimatord.io.can_import import import_can_without_mf4
+
+    import_can_without_mf4()
     from estimatord.daemon_options import DaemonOptions
 
     opts = DaemonOptions(state_file=args.state_file, time_scale=args.time_scale, duration_s=args.duration)
@@ -101,6 +105,7 @@ def main_run(
     from estimatord.daemon_options import EXIT_CONFIG, EXIT_FATAL, DaemonOptions
     from estimatord.io.state import read_state_key
     from estimatord.logging_setup import configure_logging, get_logger
+    from estimatord.realtime import event_loop
 
     try:
         config = load_config(config_path, calibration=calibration)
@@ -132,4 +137,5 @@ def main_run(
     except Exception as exc:
         log.exception("fatal", error=repr(exc), stage="construct")
         return EXIT_FATAL
-    return asyncio.run(daemon.run())
+    with asyncio.Runner(loop_factory=event_loop) as runner:  # select(): microsecond timers
+        return runner.run(daemon.run())

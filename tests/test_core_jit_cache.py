@@ -76,3 +76,11 @@ def test_a_second_process_loads_the_kernel_from_the_cache() -> None:
     _python(_STEP_TWICE)  # compiles (or already loads) and saves
     hits, misses = (int(n) for n in _python(_STEP_TWICE).split())
     assert hits == 1 and misses == 0
+
+
+def test_every_jitted_core_module_is_in_the_cache_key() -> None:
+    """A jitted module missing from JIT_MODULES would run stale cached code after a layout change
+    (uncertainty.py was missing until the online-offset work tripped over it)."""
+    core = Path(jc.__file__).resolve().parent
+    jitted = {p.stem for p in core.glob("*.py") if "@njit" in p.read_text() and p.stem != "jit_cache"}
+    assert jitted <= set(jc.JIT_MODULES), sorted(jitted - set(jc.JIT_MODULES))

@@ -33,6 +33,7 @@ JIT_MODULES: Final = (
     "supervisor",
     "output",
     "baselines",
+    "uncertainty",
     "route",
     "tick_signals",
     "tick_estimate",

@@ -3,6 +3,8 @@
     estimatord simulate --list
     estimatord simulate lommel --seed 3 --ballast-kg 100 --out-dir runs/lommel-3
     estimatord simulate custom --speed-trace trace.csv --gradient-profile road.csv --out-dir runs/mine
+    estimatord simulate truck-motorway --ballast-kg 14000 --out-dir runs/truck   # J1939 traffic
+    estimatord simulate rural --vehicle truck --out-dir runs/truck-rural
 
 ``signals.csv`` feeds ``estimatord replay --signals``; ``traffic.log`` (candump) and ``traffic.asc`` feed a
 log replay or ``canplayer`` onto a bus; ``truth.csv`` holds what really happened (mass, gradient, forces).
@@ -44,7 +46,11 @@ def add_parser(sub: Any) -> None:
                    help="true base mass (default: nominal + a random load)")
     p.add_argument("--duration-s", type=float, default=None, help="cut the drive after this many seconds")
     p.add_argument("--config", metavar="FILE",
-                   help="configuration whose vehicle and messages to simulate (default: the reference)")
+                   help="configuration whose vehicle and messages to simulate (default: the reference car's, "
+                        "or the truck's config/truck_j1939.yaml for --vehicle truck)")
+    p.add_argument("--vehicle", choices=("car", "truck"), default=None,
+                   help="the simulated vehicle's plant and default configuration (default: the scenario's; "
+                        "the truck-* scenarios are the J1939 tractor-trailer's)")
     p.add_argument("--no-traffic", action="store_true", help="skip the CAN traffic logs")
     p.add_argument("--traffic-format", action="append", metavar="EXT",
                    help="traffic log suffix, repeatable (default: log and asc; python-can writes by suffix)")
@@ -87,7 +93,8 @@ def _usage_problem(args: argparse.Namespace) -> str | None:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from estimatord.sim.scenarios import reference_config, run_scenario
+    from estimatord.sim.scenarios import SCENARIOS, reference_config, run_scenario
+    from estimatord.sim.truck import truck_config
 
     config: Any
     if args.config:
@@ -98,7 +105,8 @@ def _simulate(args: argparse.Namespace) -> int:
         except ConfigError as exc:
             return report_config_error(exc, "estimatord simulate")
     else:
-        config = reference_config()
+        kind = args.vehicle or SCENARIOS[args.scenario].vehicle
+        config = truck_config() if kind == "truck" else reference_config()
     errors = ErrorModel.preset(args.errors)
     if args.brake_report_scale is not None:
         errors = errors.with_(brake_report_scale=float(args.brake_report_scale))
@@ -111,7 +119,7 @@ def _simulate(args: argparse.Namespace) -> int:
             torque_scale_error_pct=args.torque_scale_error_pct, config=config,
             vehicle=config.vehicle, speed_trace=args.speed_trace,
             gradient_profile=args.gradient_profile, true_mass_kg=args.true_mass_kg,
-            duration_s=args.duration_s,
+            duration_s=args.duration_s, vehicle_kind=args.vehicle,
         )
     except (ValueError, OSError) as exc:
         print(f"estimatord simulate: {exc}", file=sys.stderr)

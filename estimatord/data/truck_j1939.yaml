@@ -64,8 +64,9 @@ vehicle:
   brake_gain_n_per_bar: 30000.0     # unused: a J1939 truck reports no brake pressure; braking pauses
   # m_eq = (eta*(J_engine + J_gearbox_input)*(gear*final)^2 + J_wheels)/r^2 with J_engine + J_input = 4.0
   # kg m^2, J_wheels = 180 kg m^2 (the ten wheels of tractor and trailer), eta = 0.95, r = 0.507 m.
-  gear_equivalent_mass_kg: [27050.0, 16280.0, 9710.0, 5890.0, 3510.0, 2160.0, 1430.0, 900.0, 590.0, 410.0,
-                            310.0, 250.0]
+  # (J_wheels/r^2 alone is 700 kg in every gear.)
+  gear_equivalent_mass_kg: [27060.0, 16500.0, 10030.0, 6300.0, 3990.0, 2680.0, 1970.0, 1460.0, 1150.0, 970.0,
+                            860.0, 790.0]
   pitch_rad_per_mps2: 0.0015
   torque_accuracy_pct: 3.0          # J1939 percent torque: 1 % (25 Nm) resolution, engine map accuracy
   torque_offset_nm: 25.0

@@ -88,6 +88,16 @@ class PlantParams:
     brake_cooling_time_s: float = 180.0
     ambient_c: float = 20.0
 
+    # --- endurance brakes (none on the car): an engine brake at the crank and a driveline retarder at the
+    # gearbox output, which the driver uses before the service brake above a speed ---
+    engine_brake_max_nm: float = 0.0  # braking torque at the crank (positive) at and above full_rpm
+    engine_brake_onset_rpm: float = 800.0  # no engine braking below this engine speed
+    engine_brake_full_rpm: float = 1500.0
+    retarder_max_nm: float = 0.0  # braking torque at the gearbox output (positive) at and above full speed
+    retarder_full_speed_mps: float = 10.0  # a hydrodynamic retarder's torque falls off linearly below this
+    endurance_brake_min_speed_mps: float = 4.0  # the driver uses them only above this speed
+    endurance_brake_time_constant_s: float = 0.3
+
     # --- body pitch on the suspension (positive nose up), second order driven by dv/dt ---
     pitch_rad_per_mps2: float = 0.0030  # squat/dive gain: ~1.7 deg per g
     pitch_natural_hz: float = 1.3

@@ -64,6 +64,7 @@ from estimatord.sim.plant_layout import (
     N_OUT,
     OUT_COLUMNS,
     P_COAST,
+    P_ENDUR_TAU,
     P_TAU_B,
     P_TAU_E,
     P_TAU_THR,
@@ -83,6 +84,7 @@ from estimatord.sim.plant_physics import (
     advance_motion,
     advance_shift,
     converter,
+    endurance_brakes,
     engine,
     gear_ratio,
     longitudinal,
@@ -115,13 +117,14 @@ def _controls(k: int, dt: float, s: Record, drive: DriveTables, road: RoadTables
 
 
 @njit(inline="always")
-def _substep(h: float, lags: tuple[float, float, float], s: Record, c: Record, road: RoadTables,
+def _substep(h: float, lags: tuple[float, float, float, float], s: Record, c: Record, road: RoadTables,
              pt: PowertrainTables, p: np.ndarray) -> None:  # pragma: no cover (jitted)
     """Pedal lags, engine, ratio, converter, resistances and eq. 1; the substep's values land in ``c``."""
-    al_thr, al_b, al_e = lags
+    al_thr, al_b, al_e, al_endur = lags
     s.thr += (s.thr_cmd - s.thr) * al_thr
     s.pb += (s.pcmd - s.pb) * al_b
     rpm_e = engine(s, pt, p, al_e)
+    endurance_brakes(s, p, al_endur, rpm_e)
     gear_ratio(s, c, pt, p)
     converter(s, c, pt, p, rpm_e)
     resistances(s, c, road, p)
@@ -140,7 +143,7 @@ def _compile_drive_loop(stages_digest: str) -> Callable[..., np.ndarray]:
         s = state[0]
         c = step[0]
         # Per-substep lag fractions are constants: computed once.
-        lags = (_lag(h, p[P_TAU_THR]), _lag(h, p[P_TAU_B]), _lag(h, p[P_TAU_E]))
+        lags = (_lag(h, p[P_TAU_THR]), _lag(h, p[P_TAU_B]), _lag(h, p[P_TAU_E]), _lag(h, p[P_ENDUR_TAU]))
         initial_state(s, drive, p)
         for k in range(n_out):
             t = k * dt

@@ -16,6 +16,8 @@ from estimatord.sim.plant_layout import (
     P_BRK_ON,
     P_COAST,
     P_DN_DUR,
+    P_EB_MAX,
+    P_ENDUR_V_MIN,
     P_GRADE_FF,
     P_HOLD_P,
     P_IDLE_RPM,
@@ -28,6 +30,8 @@ from estimatord.sim.plant_layout import (
     P_MAX_P,
     P_MIN_SHIFT_DT,
     P_PREVIEW_N,
+    P_RET_MAX,
+    P_RET_V_FULL,
     P_SHIFT_SPREAD,
     P_UP_DUR,
     P_V0,
@@ -44,6 +48,7 @@ from estimatord.sim.plant_layout import (
     Record,
     RoadTables,
 )
+from estimatord.sim.plant_physics import engine_brake_share
 from estimatord.vocab.types import G
 
 
@@ -68,8 +73,9 @@ def initial_state(s: Record, drive: DriveTables, p: np.ndarray) -> None:  # prag
 
 @njit(inline="always")
 def _wheel_force_range(s: Record, pt: PowertrainTables, p: np.ndarray
-                       ) -> tuple[float, float]:  # pragma: no cover
-    """The driver's feel for full and closed throttle, as forces at the wheels in the current gear."""
+                       ) -> tuple[float, float, float]:  # pragma: no cover
+    """The driver's feel for full and closed throttle, as forces at the wheels in the current gear (and the
+    overall ratio of that gear)."""
     gr = pt.gear_ratios
     ig_now = (gr[s.sh_from - 1] if s.sh_tau < 0.5 else gr[s.sh_to - 1]) if s.shifting else gr[s.gear - 1]
     i_now = ig_now * p[V_FINAL]
@@ -83,7 +89,26 @@ def _wheel_force_range(s: Record, pt: PowertrainTables, p: np.ndarray
         creep = (np.interp(sr_idle, pt.tc_sr, pt.tc_c) * p[P_IDLE_RPM] ** 2
                  * np.interp(sr_idle, pt.tc_sr, pt.tc_tr) * i_now * p[V_ETA] / p[V_R])
         f_drag = max(f_drag, creep)
-    return f_full, f_drag
+    return f_full, f_drag, i_now
+
+
+@njit(inline="always")
+def _endurance_split(s: Record, f_need: float, i_now: float, p: np.ndarray) -> float:  # pragma: no cover
+    """A truck driver brakes with the retarder first, then the engine brake, the service brake for the rest
+    (above a speed); sets their commands and returns the braking force (N) left for the service brake."""
+    if s.v < p[P_ENDUR_V_MIN] or f_need <= 0.0:
+        return f_need
+    r = p[V_R]
+    f_ret = p[P_RET_MAX] * min(s.v / p[P_RET_V_FULL], 1.0) * p[V_FINAL] / r
+    if f_ret > 0.0:
+        s.ret_cmd = min(f_need / f_ret, 1.0)
+        f_need -= s.ret_cmd * f_ret
+    # On overrun the driveline's losses help the engine brake (1/η, as the converter stage).
+    f_eb = p[P_EB_MAX] * engine_brake_share(s.we * RAD_S_TO_RPM, p) * i_now / (p[V_ETA] * r)
+    if f_eb > 0.0 and f_need > 0.0:
+        s.eb_cmd = min(f_need / f_eb, 1.0)
+        f_need -= s.eb_cmd * f_eb
+    return max(f_need, 0.0)
 
 
 @njit(inline="always")
@@ -99,19 +124,24 @@ def _hold_at_standstill(s: Record, f_drag: float, f_req: float, theta_d: float, 
 
 @njit(inline="always")
 def _follow_trace(s: Record, dt: float, e: float, a_pre: float, f_full: float, f_drag: float, f_req: float,
-                  p: np.ndarray) -> None:  # pragma: no cover (jitted)
+                  i_now: float, p: np.ndarray) -> None:  # pragma: no cover (jitted)
     """Throttle or brake (with hysteresis between them) for the requested force; PI integrator update."""
+    # A truck's driver holds his speed with the endurance brakes once a little too fast or slowing down,
+    # without hysteresis (they are smooth and wear-free); the service brake takes only what they cannot.
+    f_left = f_drag - f_req
+    if e < -0.3 or a_pre < -0.1:
+        f_left = _endurance_split(s, f_left, i_now, p)
     # A driver brakes when the trace slows down or the car runs clearly too fast, not to trim
     # a little overspeed on a gentle descent.
     slowing = a_pre < -0.2 or e < -1.2
     if s.braking:
-        if f_req > f_drag - p[P_BRK_OFF] or (a_pre > -0.1 and e > -0.3):
+        if f_left < p[P_BRK_OFF] or (a_pre > -0.1 and e > -0.3):
             s.braking = False
-    elif f_req < f_drag - p[P_BRK_ON] and slowing:
+    elif f_left > p[P_BRK_ON] and slowing:
         s.braking = True
     if s.braking:
         s.thr_cmd = 0.0
-        s.pcmd = min(max((f_drag - f_req) / p[V_GAIN], 0.0), p[P_MAX_P])
+        s.pcmd = min(max(f_left / p[V_GAIN], 0.0), p[P_MAX_P])
     else:
         den = max(f_full - f_drag, 1.0)
         s.thr_cmd = min(max((f_req - f_drag) / den, 0.0), 1.0)
@@ -129,7 +159,9 @@ def driver(k: int, dt: float, s: Record, drive: DriveTables, road: RoadTables, p
     kp = min(k + int(p[P_PREVIEW_N]), n_out - 1)
     e = drive.v_ref[k] - s.v
     theta_d = math.atan(np.interp(s.x, road.grade_x, road.grade_pct) / 100.0)
-    f_full, f_drag = _wheel_force_range(s, pt, p)
+    f_full, f_drag, i_now = _wheel_force_range(s, pt, p)
+    s.eb_cmd = 0.0
+    s.ret_cmd = 0.0
     a_pre = drive.a_ref[kp]
     m_nom = p[V_M_NOM]
     a_cmd = a_pre + p[P_KP] * e + p[P_KI] * s.integ
@@ -142,7 +174,7 @@ def driver(k: int, dt: float, s: Record, drive: DriveTables, road: RoadTables, p
     elif drive.v_ref[k] < 0.02:
         _hold_at_standstill(s, f_drag, f_req, theta_d, p)
     else:
-        _follow_trace(s, dt, e, a_pre, f_full, f_drag, f_req, p)
+        _follow_trace(s, dt, e, a_pre, f_full, f_drag, f_req, i_now, p)
 
 
 @njit(inline="always")

@@ -22,7 +22,8 @@ from estimatord.vocab.vehicle import VehicleParams
  P_DN_DUR, P_SHIFT_SPREAD, P_UP_DIP, P_DN_DIP, P_INTERV, P_THR_SCHED_TAU, P_CORNER_STIFF, P_TAU_B,
  P_FADE_K, P_FADE_ONSET, P_FADE_ON, P_HEAT_C, P_COOL_TAU, P_AMB, P_PITCH_K, P_PITCH_W, P_PITCH_Z, P_KP, P_KI,
  P_PREVIEW_N, P_GRADE_FF, P_TAU_THR, P_BRK_ON, P_BRK_OFF, P_HOLD_P, P_MAX_P,
- V_M_NOM, V_AERO, V_CVF, V_R, V_ETA, V_FINAL, V_GAIN, P_COAST, P_V0, N_P) = range(54)
+ V_M_NOM, V_AERO, V_CVF, V_R, V_ETA, V_FINAL, V_GAIN, P_COAST, P_V0, P_EB_MAX, P_EB_RPM0, P_EB_RPM1,
+ P_RET_MAX, P_RET_V_FULL, P_ENDUR_V_MIN, P_ENDUR_TAU, N_P) = range(61)
 
 # Output (truth) columns of the drive loop.
 OUT_COLUMNS: tuple[str, ...] = (
@@ -31,13 +32,14 @@ OUT_COLUMNS: tuple[str, ...] = (
     "engine_speed_rpm", "turbine_speed_rpm", "engine_torque_nm", "engine_torque_pre_nm", "turbine_torque_nm",
     "gear", "shift_active", "lockup_state", "brake_pressure_bar", "brake_pressure_cmd_bar", "brake_switch",
     "brake_gain_n_per_bar", "throttle", "pitch_rad", "curvature_1pm", "overall_ratio", "brake_temp_c",
-    "v_ref_mps", "brake_event", "shift_phase", "gear_to", "pump_torque_nm",
+    "v_ref_mps", "brake_event", "shift_phase", "gear_to", "pump_torque_nm", "engine_brake_torque_nm",
+    "retarder_torque_nm",
 )
 N_OUT = len(OUT_COLUMNS)
 (O_T, O_X, O_V, O_A, O_GRADE, O_THETA, O_CMU, O_MASS, O_FDRIVE, O_FBRAKE, O_FROLL, O_FAERO, O_FVISC,
  O_FGRADE, O_FCORNER, O_RPM_E, O_RPM_T, O_TE, O_TE_PRE, O_TT, O_GEAR, O_SHIFT, O_LOCKUP, O_P, O_PCMD,
  O_BRAKE_SW, O_GAIN, O_THR, O_PITCH, O_CURV, O_RATIO, O_TBRAKE, O_VREF, O_BRAKE_EV, O_SHIFT_TAU,
- O_GEAR_TO, O_TP) = range(N_OUT)
+ O_GEAR_TO, O_TP, O_EB, O_RET) = range(N_OUT)
 
 RAD_S_TO_RPM = 30.0 / math.pi
 _F, _I, _B = np.float64, np.int64, np.bool_
@@ -47,13 +49,15 @@ Record = Any
 
 #: The plant's state between steps: body, engine and pedals, gearbox (a shift in progress goes from gear
 #: ``sh_from`` to ``sh_to``, ``sh_tau`` its phase 0..1), lock-up (0 open, 1 slipping, 2 locked), brakes and
-#: pitch.
+#: pitch; the endurance brakes (commands 0..1 and their actual torques: ``eb`` at the crank, ``ret`` at the
+#: gearbox output, both braking-positive).
 PLANT_STATE = np.dtype([
     ("coast", _B), ("x", _F), ("v", _F), ("mass", _F), ("we", _F), ("te", _F), ("te_pre", _F),
     ("thr", _F), ("thr_cmd", _F), ("thr_sched", _F), ("pb", _F), ("pcmd", _F), ("integ", _F),
     ("braking", _B), ("gear", _I), ("shifting", _B), ("sh_from", _I), ("sh_to", _I), ("sh_tau", _F),
     ("sh_dur", _F), ("sh_up", _B), ("n_shift", _I), ("t_last_shift", _F), ("lu_state", _I), ("lu_cap", _F),
     ("lu_since", _F), ("n_brake", _I), ("gain_event", _F), ("tbrk", _F), ("pitch", _F), ("pitch_d", _F),
+    ("eb_cmd", _F), ("ret_cmd", _F), ("eb", _F), ("ret", _F),
 ])
 
 #: One substep's intermediate values: ratio, converter, road resistances, forces and acceleration.
@@ -154,4 +158,11 @@ def pack_params(vehicle: VehicleParams, plant: PlantParams, dt: float, fade: boo
     pv[V_ETA] = vehicle.driveline_efficiency
     pv[V_FINAL] = vehicle.final_drive_ratio
     pv[V_GAIN] = vehicle.brake_gain_n_per_bar
+    pv[P_EB_MAX] = plant.engine_brake_max_nm
+    pv[P_EB_RPM0] = plant.engine_brake_onset_rpm
+    pv[P_EB_RPM1] = plant.engine_brake_full_rpm
+    pv[P_RET_MAX] = plant.retarder_max_nm
+    pv[P_RET_V_FULL] = plant.retarder_full_speed_mps
+    pv[P_ENDUR_V_MIN] = plant.endurance_brake_min_speed_mps
+    pv[P_ENDUR_TAU] = plant.endurance_brake_time_constant_s
     return pv

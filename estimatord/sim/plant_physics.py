@@ -16,6 +16,7 @@ from estimatord.sim.plant_layout import (
     O_BRAKE_SW,
     O_CMU,
     O_CURV,
+    O_EB,
     O_FAERO,
     O_FBRAKE,
     O_FCORNER,
@@ -33,6 +34,7 @@ from estimatord.sim.plant_layout import (
     O_PCMD,
     O_PITCH,
     O_RATIO,
+    O_RET,
     O_RPM_E,
     O_RPM_T,
     O_SHIFT,
@@ -52,6 +54,9 @@ from estimatord.sim.plant_layout import (
     P_COOL_TAU,
     P_CORNER_STIFF,
     P_DN_DIP,
+    P_EB_MAX,
+    P_EB_RPM0,
+    P_EB_RPM1,
     P_FADE_K,
     P_FADE_ON,
     P_FADE_ONSET,
@@ -70,6 +75,8 @@ from estimatord.sim.plant_layout import (
     P_PITCH_K,
     P_PITCH_W,
     P_PITCH_Z,
+    P_RET_MAX,
+    P_RET_V_FULL,
     P_TC_OVR,
     P_UP_DIP,
     RAD_S_TO_RPM,
@@ -93,7 +100,24 @@ def _lag(dt: float, tau: float) -> float:
     return 1.0 - math.exp(-dt / tau)
 
 
+@njit(inline="always")
+def engine_brake_share(rpm_e: float, p: np.ndarray) -> float:  # pragma: no cover (jitted)
+    """Share of the engine brake's full torque at this engine speed (none below the onset speed)."""
+    span: float = max(p[P_EB_RPM1] - p[P_EB_RPM0], 1.0)
+    share: float = (rpm_e - p[P_EB_RPM0]) / span
+    return min(max(share, 0.0), 1.0)
+
+
 # ---------------- one integration substep ----------------
+
+
+@njit(inline="always")
+def endurance_brakes(s: Record, p: np.ndarray, al: float, rpm_e: float) -> None:  # pragma: no cover
+    """Engine brake (crank, only with the fuel off) and retarder (gearbox output) following their commands."""
+    eb_target = s.eb_cmd * p[P_EB_MAX] * engine_brake_share(rpm_e, p) if s.thr <= 1e-3 else 0.0
+    ret_target = s.ret_cmd * p[P_RET_MAX] * min(s.v / p[P_RET_V_FULL], 1.0)
+    s.eb += (eb_target - s.eb) * al
+    s.ret += (ret_target - s.ret) * al
 
 
 @njit(inline="always")
@@ -143,7 +167,7 @@ def converter(s: Record, c: Record, pt: PowertrainTables, p: np.ndarray, rpm_e: 
     c.tcl = 0.0
     tr = 1.0
     if s.lu_state == 2:
-        c.tx = s.te
+        c.tx = s.te - s.eb
         c.jj = p[P_JE] + p[P_JT]
     else:
         wev = max(s.we, 1.0)
@@ -191,7 +215,8 @@ def longitudinal(s: Record, c: Record, p: np.ndarray, h: float) -> None:  # prag
     r = p[V_R]
     j_wheel = (c.c_out * c.jj * c.i + p[P_JW]) / (r * r)
     m_tot = s.mass + j_wheel
-    a0 = c.c_out * c.tx / r - c.c_out * c.jj * c.idot * s.v / (r * r)
+    # The retarder brakes the gearbox output: through the final drive only, not interrupted by a shift.
+    a0 = c.c_out * c.tx / r - c.c_out * c.jj * c.idot * s.v / (r * r) - s.ret * p[V_FINAL] / r
     c.moving = s.v > 0.0
     if c.moving:
         c.f_roll = c.f_roll_dyn
@@ -253,6 +278,8 @@ def record(o: np.ndarray, t: float, v_ref: float, s: Record, c: Record) -> None:
     o[O_SHIFT_TAU] = s.sh_tau if s.shifting else -1.0
     o[O_GEAR_TO] = s.sh_to if s.shifting else s.gear
     o[O_TP] = c.tp if s.lu_state != 2 else math.nan
+    o[O_EB] = s.eb
+    o[O_RET] = s.ret
 
 
 @njit(inline="always")
@@ -264,13 +291,13 @@ def advance_motion(s: Record, c: Record, p: np.ndarray, h: float) -> None:  # pr
     s.v = v_new
     if s.lu_state == 2:
         alpha_t = (c.i * c.a + c.idot * s.v) / r
-        t_clutch = s.te - p[P_JE] * alpha_t
+        t_clutch = s.te - s.eb - p[P_JE] * alpha_t
         if abs(t_clutch) > p[P_LU_CAP]:
             s.lu_state = 1  # clutch overloaded: slips
             s.lu_cap = p[P_LU_CAP]
         s.we = c.i * s.v / r
     else:
-        s.we += (s.te - c.tp - c.tcl) / p[P_JE] * h
+        s.we += (s.te - s.eb - c.tp - c.tcl) / p[P_JE] * h
         s.we = max(s.we, 5.0)
         if s.lu_state == 1:
             s.lu_cap = min(s.lu_cap + p[P_LU_CAP] * h / p[P_LU_RAMP], p[P_LU_CAP])

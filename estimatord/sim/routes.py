@@ -34,6 +34,7 @@ class ScenarioDef:
     description: str
     build: Callable[[np.random.Generator, VehicleParams], Route]
     hills: bool = False
+    vehicle: str = "car"  # the simulated vehicle it is made for: "car" or "truck" (estimatord.sim.truck)
 
 
 def _limits_with_zones(base: float, zones: list[tuple[float, float, float]]) -> list[tuple[float, float]]:

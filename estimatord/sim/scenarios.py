@@ -27,7 +27,8 @@ from estimatord.sim.errors import ErrorModel, resolution_from_config
 from estimatord.sim.params import PlantParams, equivalent_mass_per_gear
 from estimatord.sim.plant import PlantEvents, simulate_plant
 from estimatord.sim.road import Road, road_from_profile
-from estimatord.sim.routes import SCENARIOS, Route, ScenarioDef, list_scenarios
+from estimatord.sim.routes import SCENARIOS as CAR_SCENARIOS
+from estimatord.sim.routes import Route, ScenarioDef
 from estimatord.sim.trace import (
     SpeedTrace,
     read_gradient_profile,
@@ -35,6 +36,8 @@ from estimatord.sim.trace import (
     trace_from_route,
 )
 from estimatord.sim.traffic import FrameSchedule, frame_schedules, layout_from_config, sample_and_hold
+from estimatord.sim.truck import TRUCK_PLANT, truck_config
+from estimatord.sim.truck_routes import TRUCK_BALLAST_RANGE_KG, TRUCK_SCENARIOS
 from estimatord.vocab.types import INPUT_NAMES, N_INPUTS
 from estimatord.vocab.vehicle import VehicleParams
 
@@ -45,6 +48,22 @@ __all__ = [
     "SCENARIOS", "TRUTH_DERIVED", "TRUTH_FIRST", "Route", "ScenarioDef", "SimResult", "list_scenarios",
     "reference_config", "run_scenario",
 ]
+
+#: Every scenario: the car's, then the truck's, then ``custom``.
+SCENARIOS: dict[str, ScenarioDef] = {
+    **{n: s for n, s in CAR_SCENARIOS.items() if n != "custom"}, **TRUCK_SCENARIOS,
+    "custom": CAR_SCENARIOS["custom"],
+}
+
+#: Ballast each simulated vehicle accepts (kg): the car's test drives (Table I), the truck empty to full.
+BALLAST_RANGE_KG: dict[str, tuple[float, float]] = {"car": (-500.0, 1500.0), "truck": TRUCK_BALLAST_RANGE_KG}
+
+VEHICLE_KINDS: tuple[str, ...] = tuple(BALLAST_RANGE_KG)
+
+
+def list_scenarios() -> list[tuple[str, str]]:
+    """(name, one-line description) of every scenario."""
+    return [(s.name, s.description) for s in SCENARIOS.values()]
 
 # Columns of truth.csv, in order (the plant's columns follow these, then the derived ones).
 TRUTH_FIRST: tuple[str, ...] = (
@@ -143,13 +162,16 @@ def _long_stop_interval(trace: SpeedTrace, min_s: float = 60.0) -> tuple[int, in
     return None
 
 
-def _check_request(name: str, speed_trace: str | Path | None, ballast_kg: float) -> None:
+def _check_request(name: str, speed_trace: str | Path | None, ballast_kg: float, kind: str) -> None:
     if name not in SCENARIOS:
         raise ValueError(f"unknown scenario {name!r}; known: {', '.join(SCENARIOS)}")
+    if kind not in BALLAST_RANGE_KG:
+        raise ValueError(f"unknown vehicle {kind!r}; known: {', '.join(VEHICLE_KINDS)}")
     if name == "custom" and speed_trace is None:
         raise ValueError("scenario 'custom' needs a speed trace (--speed-trace FILE)")
-    if not math.isfinite(ballast_kg) or not -500.0 <= ballast_kg <= 1500.0:
-        raise ValueError("ballast_kg must be within -500..1500 kg")
+    lo, hi = BALLAST_RANGE_KG[kind]
+    if not math.isfinite(ballast_kg) or not lo <= ballast_kg <= hi:
+        raise ValueError(f"ballast_kg must be within {lo:.0f}..{hi:.0f} kg for the {kind}")
 
 
 def _error_model(errors: ErrorModel | str, torque_scale_error_pct: float | None) -> ErrorModel:
@@ -240,7 +262,8 @@ def run_scenario(name: str, seed: int = 0, ballast_kg: float = 0.0,
                  vehicle: VehicleParams | None = None, plant: PlantParams | None = None,
                  config: Config | str | None = "auto", speed_trace: str | Path | None = None,
                  gradient_profile: str | Path | None = None, true_mass_kg: float | None = None,
-                 dt_s: float = 0.01, duration_s: float | None = None) -> SimResult:
+                 dt_s: float = 0.01, duration_s: float | None = None,
+                 vehicle_kind: str | None = None) -> SimResult:
     """Simulate one drive of scenario ``name`` (see :data:`SCENARIOS`).
 
     ``errors``: an :class:`ErrorModel` or a preset name (``clean``, ``realistic``); ``torque_scale_error_pct``
@@ -249,16 +272,21 @@ def run_scenario(name: str, seed: int = 0, ballast_kg: float = 0.0,
     ``config``: the configuration whose messages, cycle times and resolutions the ECUs follow ("auto": the
     embedded reference, None: built-in layout). ``speed_trace`` / ``gradient_profile``: user CSVs that
     replace the scenario's speed plan / road. ``true_mass_kg``: the base mass instead of nominal + a random
-    load. ``duration_s``: cut the drive short.
+    load. ``duration_s``: cut the drive short. ``vehicle_kind``: "car" or "truck" (default: the scenario's);
+    it picks the plant (unless ``plant`` is given), the ballast range and the "auto" configuration (the
+    truck's is ``config/truck_j1939.yaml``).
     """
-    _check_request(name, speed_trace, ballast_kg)
-    cfg: Config | None = reference_config() if config == "auto" else config  # type: ignore[assignment]
+    kind = vehicle_kind or (SCENARIOS[name].vehicle if name in SCENARIOS else "car")
+    _check_request(name, speed_trace, ballast_kg, kind)
+    if config == "auto":
+        config = truck_config() if kind == "truck" else reference_config()
+    cfg: Config | None = config  # type: ignore[assignment]
     if vehicle is None:
         if cfg is None:
             raise ValueError("run_scenario(config=None) needs a vehicle: there is no configuration to take "
                              "it from")
         vehicle = cfg.vehicle
-    plant = plant or PlantParams()
+    plant = plant or (TRUCK_PLANT if kind == "truck" else PlantParams())
     em = _error_model(errors, torque_scale_error_pct)
     sdef = SCENARIOS[name]
     rng_route, rng_events, rng_err, rng_can, rng_car = _streams(seed, ballast_kg)
@@ -281,5 +309,5 @@ def run_scenario(name: str, seed: int = 0, ballast_kg: float = 0.0,
         trace=trace, dt_s=dt_s, truth=truth, ecu_values=ecu, signals=signals, available=available,
         schedules=schedules, description=sdef.description, hills=route.hills, base_mass_kg=base,
         meta={"payload_change_t_s": payload_at, "payload_delta_kg": route.payload_delta_kg,
-              "config": None if cfg is None else str(cfg.source)},
+              "config": None if cfg is None else str(cfg.source), "vehicle": kind},
     )

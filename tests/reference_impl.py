@@ -247,12 +247,17 @@ class ReferenceEstimator:
             if not self._avail("engine_torque_nm"):
                 return 0.0, False
         if self._avail("engine_torque_nm") and self._avail("gear"):
-            te, gr = x["engine_torque_nm"], x["gear"]
+            te_brake = x["engine_brake_torque_nm"] if self._avail("engine_brake_torque_nm") else 0.0
+            t_ret = x["retarder_torque_nm"] if self._avail("retarder_torque_nm") else 0.0
+            if not (_fin(te_brake) and _fin(t_ret)) or max(abs(te_brake), abs(t_ret)) >= 1e5:
+                return 0.0, False
+            te, gr = x["engine_torque_nm"] + te_brake, x["gear"]
             if not (_fin(te) and _fin(gr)) or abs(te) > 1e5:
                 return 0.0, False
+            f_ret = t_ret * v.final_drive_ratio / v.wheel_radius_m  # the retarder brakes the gearbox output
             gi = math.floor(gr + 0.5)
             if gi == 0:
-                return 0.0, True
+                return f_ret, True
             if gi == -1:
                 ratio = -v.reverse_ratio
             elif 1 <= gi <= v.n_gears:
@@ -261,9 +266,9 @@ class ReferenceEstimator:
                 return 0.0, False
             fw = te * ratio * v.final_drive_ratio / v.wheel_radius_m
             return (
-                (fw * v.driveline_efficiency, True)
+                (fw * v.driveline_efficiency + f_ret, True)
                 if te * ratio >= 0
-                else (fw / v.driveline_efficiency, True)
+                else (fw / v.driveline_efficiency + f_ret, True)
             )
         return 0.0, True
 

@@ -83,8 +83,10 @@ def test_two_groups_of_one_pgn_from_any_sender_are_refused(tmp_path: Path) -> No
         "abs_active": {"message": "ERC1_EngineRetarder", "signal": "RetarderTorqueMode"},
         "esc_active": {"message": "ERC1_DrivelineRetarder", "signal": "RetarderTorqueMode"},
     }
+    # (The truck configuration names both senders; here both accept any.)
+    anyone = {name: {"source_address": "any"} for name in ("ERC1_EngineRetarder", "ERC1_DrivelineRetarder")}
     with pytest.raises(ConfigError) as ei:
-        load_config(_truck_with(tmp_path, {}, retarders))
+        load_config(_truck_with(tmp_path, anyone, retarders))
     (err,) = [e for e in ei.value.errors if "PGN 61440" in e]
     assert "ERC1_EngineRetarder" in err and "ERC1_DrivelineRetarder" in err and "source_address" in err
     both = {

@@ -15,7 +15,7 @@ from estimatord.sim.scenarios import SimResult, run_scenario
 from estimatord.sim.traffic import write_traffic
 from estimatord.sim.truck import TRUCK_PLANT, truck_config
 from estimatord.sim.truck_routes import LOADING_DELTA_KG
-from estimatord.vocab.types import INPUT_INDEX
+from estimatord.vocab.types import INPUT_INDEX, N_INPUTS
 
 CFG = truck_config()
 VEH = CFG.vehicle
@@ -52,7 +52,8 @@ def test_truck_scenarios_drive_the_truck_through_its_own_configuration(short_dri
     assert r.plant is TRUCK_PLANT and r.meta["vehicle"] == "truck"
     assert r.vehicle == VEH and r.meta["config"] == str(CFG.source)
     carried = set(r.signal_columns())
-    assert {"engine_torque_nm", "engine_speed_rpm", "gear", "ax_mps2", "v_mps", "brake_switch"} <= carried
+    assert {"engine_torque_nm", "engine_speed_rpm", "gear", "ax_mps2", "v_mps", "brake_switch",
+            "engine_brake_torque_nm", "retarder_torque_nm"} <= carried
     assert "brake_pressure_bar" not in carried and "wheel_speed_fl_mps" not in carried  # not on this truck
 
 
@@ -78,7 +79,9 @@ def test_traffic_is_j1939_and_decodes_to_the_signals_table(short_drive: tuple[Si
     frames = list(can.LogReader(str(d / "traffic.log")))
     assert frames and all(f.is_extended_id for f in frames)
     pgns = {j1939.pgn_of(f.arbitration_id) for f in frames}
-    assert pgns == {61444, 61442, 61445, 65265, 61449, 61441}  # EEC1 ETC1 ETC2 CCVS1 VDC2 EBC1
+    assert pgns == {61444, 61442, 61445, 65265, 61449, 61441, 61440}  # EEC1 ETC1 ETC2 CCVS1 VDC2 EBC1 ERC1
+    erc1 = {j1939.source_address(f.arbitration_id) for f in frames if j1939.pgn_of(f.arbitration_id) == 61440}
+    assert erc1 == {0x0F, 0x10}  # the engine retarder (engine brake) and the driveline retarder
     dec = InputDecoder(CFG)
     avail = np.nonzero(r.available)[0]
     j = mismatches = checked = 0
@@ -179,3 +182,57 @@ def test_cli_simulates_the_truck_as_j1939_traffic(tmp_path: Path, capsys: pytest
     assert len(frames) > 1000 and all(f.is_extended_id for f in frames)
     with pytest.raises(SystemExit):
         main(["simulate", "rural", "--vehicle", "bus", "--out-dir", str(out)])
+
+
+def _truck_pr() -> np.ndarray:
+    from estimatord.core.params import pack_params
+
+    avail = np.zeros(N_INPUTS, dtype=bool)
+    avail[[m.index for m in CFG.inputs.values()]] = True
+    return pack_params(VEH, CFG.estimator, CFG.supervisor, CFG.output, avail)
+
+
+def test_the_model_adds_the_engine_brake_at_the_crank_and_the_retarder_at_the_gearbox_output() -> None:
+    """Eq. 1's F_drive of a heavy vehicle: (T_e + T_engine_brake) through the gear, + T_retarder·i_f/r."""
+    from estimatord.core.model import powertrain_force
+
+    pr = _truck_pr()
+    x = np.full(N_INPUTS, np.nan)
+    x[INPUT_INDEX["gear"]] = 12
+    x[INPUT_INDEX["engine_torque_nm"]] = 1000.0
+    x[INPUT_INDEX["engine_brake_torque_nm"]] = -400.0
+    x[INPUT_INDEX["retarder_torque_nm"]] = -2000.0
+    r, i12, fd, eta = VEH.wheel_radius_m, VEH.gear_ratios[11], VEH.final_drive_ratio, VEH.driveline_efficiency
+    f, ok, have = powertrain_force(pr, x)
+    assert ok and have
+    assert f == pytest.approx(600.0 * i12 * fd / r * eta - 2000.0 * fd / r)
+    x[INPUT_INDEX["engine_torque_nm"]] = 100.0
+    x[INPUT_INDEX["engine_brake_torque_nm"]] = -1500.0  # overrun: the losses add to the braking
+    assert powertrain_force(pr, x)[0] == pytest.approx(-1400.0 * i12 * fd / r / eta - 2000.0 * fd / r)
+    x[INPUT_INDEX["gear"]] = 0  # neutral: the retarder still brakes the gearbox output
+    assert powertrain_force(pr, x)[:2] == (pytest.approx(-2000.0 * fd / r), True)
+    x[INPUT_INDEX["gear"]] = 12
+    x[INPUT_INDEX["retarder_torque_nm"]] = np.nan  # its frame missing: the force is unknown, not zero
+    assert powertrain_force(pr, x)[1] is False
+
+
+def test_with_the_endurance_brakes_reported_the_model_sees_the_true_drive_force(full_motorway: SimResult
+                                                                              ) -> None:
+    """On the descent the reported torques through the model give the plant's F_drive (within the torque
+    reports' errors); without the ERC1 inputs the retarder's force is missing."""
+    from estimatord.core.model import powertrain_force
+
+    r = full_motorway
+    tr = r.truth
+    pr = _truck_pr()
+    rows = np.flatnonzero((tr["gradient_pct"] <= -5.9) & (tr["retarder_torque_nm"] > 2000.0)
+                          & (tr["lockup_state"] == 2) & (tr["shift_active"] == 0))[::50]
+    assert len(rows) > 50
+    meq = np.asarray(VEH.gear_equivalent_mass_kg)[tr["gear"][rows].astype(int) - 1]
+    truth = tr["f_drive_n"][rows] + meq * tr["accel_mps2"][rows]
+    with_brakes = np.array([powertrain_force(pr, r.signals[k])[0] for k in rows])
+    x = r.signals[rows].copy()
+    x[:, [INPUT_INDEX["engine_brake_torque_nm"], INPUT_INDEX["retarder_torque_nm"]]] = 0.0
+    without = np.array([powertrain_force(pr, row)[0] for row in x])
+    assert np.median(np.abs(with_brakes - truth)) < 0.1 * np.median(np.abs(truth))
+    assert np.median(np.abs(without - truth)) > 0.5 * np.median(np.abs(truth))

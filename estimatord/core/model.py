@@ -36,8 +36,10 @@ from estimatord.vocab.types import (
     IN_BRAKE_PRESSURE,
     IN_BRAKE_TORQUE,
     IN_DRIVE_FORCE,
+    IN_ENGINE_BRAKE,
     IN_ENGINE_TORQUE,
     IN_GEAR,
+    IN_RETARDER,
     G,
 )
 from estimatord.vocab.vehicle import VehicleParams
@@ -170,12 +172,28 @@ def solve3(a: np.ndarray, r0: float, r1: float, r2: float) -> tuple[float, float
 
 
 @njit()
+def endurance_brake_torques(pr: np.ndarray, x: np.ndarray) -> tuple[float, float, bool]:
+    """(engine brake torque at the crank, retarder torque at the gearbox output, valid), Nm, negative braking;
+    0 where not configured. A configured one without a value (frame missing) makes the force unknown."""
+    te_brake = 0.0
+    t_ret = 0.0
+    if pr[L.P_AVAIL + IN_ENGINE_BRAKE] > 0.5:
+        te_brake = x[IN_ENGINE_BRAKE]
+    if pr[L.P_AVAIL + IN_RETARDER] > 0.5:
+        t_ret = x[IN_RETARDER]
+    ok = math.isfinite(te_brake) and math.isfinite(t_ret) and abs(te_brake) < 1e5 and abs(t_ret) < 1e5
+    return te_brake, t_ret, ok
+
+
+@njit()
 def powertrain_force(pr: np.ndarray, x: np.ndarray) -> tuple[float, bool, bool]:
     """Drive force at the wheels from the powertrain (N), before friction braking.
 
     Returns (force, valid, have_source). A measured drive force (half-shaft torque) wins where it is mapped
     and valid; otherwise engine torque through the engaged gear (eq. 1's F_drive as the ECUs report it).
-    Gear 0 (neutral) gives zero force; gear -1 uses the reverse ratio with a negative sign.
+    Gear 0 (neutral) gives zero force; gear -1 uses the reverse ratio with a negative sign. A heavy vehicle's
+    engine brake adds to the crank torque and its driveline retarder brakes the gearbox output (through the
+    final drive, also in neutral); a half-shaft measurement already includes both.
     """
     if pr[L.P_AVAIL + IN_DRIVE_FORCE] > 0.5:
         f = x[IN_DRIVE_FORCE]
@@ -184,14 +202,16 @@ def powertrain_force(pr: np.ndarray, x: np.ndarray) -> tuple[float, bool, bool]:
         if pr[L.P_AVAIL + IN_ENGINE_TORQUE] <= 0.5:
             return 0.0, False, True
     if pr[L.P_AVAIL + IN_ENGINE_TORQUE] > 0.5 and pr[L.P_AVAIL + IN_GEAR] > 0.5:
-        te = x[IN_ENGINE_TORQUE]
+        te_brake, t_ret, ok = endurance_brake_torques(pr, x)
+        te = x[IN_ENGINE_TORQUE] + te_brake
         gr = x[IN_GEAR]
-        if not (math.isfinite(te) and math.isfinite(gr)) or abs(te) > 1e5:
+        if not (ok and math.isfinite(te) and math.isfinite(gr)) or abs(te) > 1e5:
             return 0.0, False, True
+        f_ret = t_ret * pr[L.P_FD] / pr[L.P_RW]
         gi = math.floor(gr + 0.5)
         ng = int(pr[L.P_N_GEARS])
         if gi == 0:
-            return 0.0, True, True
+            return f_ret, True, True
         if gi == -1:
             ratio = -pr[L.P_REV_RATIO]
         elif 1 <= gi <= ng:
@@ -202,8 +222,8 @@ def powertrain_force(pr: np.ndarray, x: np.ndarray) -> tuple[float, bool, bool]:
         eta = pr[L.P_ETA]
         # Losses oppose the power flow: engine driving the wheels loses η, wheels driving the engine gain 1/η.
         if te * ratio >= 0.0:
-            return fw * eta, True, True
-        return fw / eta, True, True
+            return fw * eta + f_ret, True, True
+        return fw / eta + f_ret, True, True
     return 0.0, True, False
 
 

@@ -34,8 +34,16 @@ inputs:
   yaw_rate_rps: {message: VDC2, signal: YawRate}
   abs_active: {message: EBC1, signal: AntiLockBrakingActive, map: {0: 0, 1: 1}}
   esc_active: {message: EBC1, signal: ASRBrakeCtrlActive, map: {0: 0, 1: 1}}
+  # ERC1 SPN 520 is a percent of the retarder's reference torque (RC SPN 556), negative braking; the
+  # reference torques are taken from the configuration: 2500 Nm for the engine brake, 3500 Nm for the
+  # driveline retarder (a secondary retarder of that class).
+  engine_brake_torque_nm: {message: ERC1_EngineRetarder, signal: ActualRetarderPercentTorque, scale: 25.0}
+  retarder_torque_nm: {message: ERC1_DrivelineRetarder, signal: ActualRetarderPercentTorque, scale: 35.0}
 
 messages:
+  # One PGN (61440) from two senders: each message only from its own (the DBC's source address).
+  ERC1_EngineRetarder: {source_address: dbc}
+  ERC1_DrivelineRetarder: {source_address: dbc}
   ESTD_MassJ1939:
     counter: {signal: ESTD_MassJ1939_Counter}
     checksum: {signal: ESTD_MassJ1939_CRC, scheme: e2e-profile5, data_id: 0xFF10}

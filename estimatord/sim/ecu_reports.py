@@ -26,12 +26,14 @@ from estimatord.vocab.types import (
     IN_BRAKE_TORQUE,
     IN_DOOR_OPEN,
     IN_DRIVE_FORCE,
+    IN_ENGINE_BRAKE,
     IN_ENGINE_SPEED,
     IN_ENGINE_TORQUE,
     IN_ESC_ACTIVE,
     IN_GEAR,
     IN_IGNITION,
     IN_LOCKUP,
+    IN_RETARDER,
     IN_SHIFT_ACTIVE,
     IN_TURBINE_SPEED,
     IN_V,
@@ -101,9 +103,12 @@ def crank_equivalent_torque(truth: dict[str, np.ndarray], vehicle: VehicleParams
     gi = np.clip(gears, 1, len(ratios)) - 1
     i = ratios[gi] * vehicle.final_drive_ratio
     eta = vehicle.driveline_efficiency
-    wheel = truth["f_drive_n"] + meq[gi] * truth["accel_mps2"]  # = η·i·T/r driving, i·T/(η·r) on overrun
+    # The engine's share only: the driveline retarder's force and the engine brake's torque are reported
+    # apart (heavy vehicles, zero on the car).
+    f_ret = truth["retarder_torque_nm"] * vehicle.final_drive_ratio / vehicle.wheel_radius_m
+    wheel = truth["f_drive_n"] + f_ret + meq[gi] * truth["accel_mps2"]  # = η·i·T/r driving, i·T/(η·r) overrun
     t_eq = np.where(wheel >= 0.0, wheel / eta, wheel * eta) * vehicle.wheel_radius_m / i
-    return np.where(ok, t_eq, np.nan)
+    return np.where(ok, t_eq + truth["engine_brake_torque_nm"], np.nan)
 
 
 def true_specific_force(truth: dict[str, np.ndarray], pitch: bool) -> np.ndarray:
@@ -183,6 +188,11 @@ def _engine_signals(sig: np.ndarray, truth: dict[str, np.ndarray], vehicle: Vehi
     sig[:, IN_GEAR] = truth["gear"]
     sig[:, IN_SHIFT_ACTIVE] = truth["shift_active"]
     sig[:, IN_LOCKUP] = (truth["lockup_state"] >= 1.5).astype(float)
+    # The endurance brakes' controllers report their torque (negative braking) with the torque model's lag and
+    # slowly wandering relative error.
+    for ch, col in ((IN_ENGINE_BRAKE, "engine_brake_torque_nm"), (IN_RETARDER, "retarder_torque_nm")):
+        brake = lowpass(np.ascontiguousarray(-truth[col]), dt, errors.torque_lag_s)
+        sig[:, ch] = brake * (1.0 + errors.torque_slow_error_pct / 100.0 * z.ar_torque)
 
 
 def _brake_signals(sig: np.ndarray, truth: dict[str, np.ndarray], vehicle: VehicleParams,

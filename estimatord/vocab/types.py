@@ -39,6 +39,8 @@ INPUT_NAMES: Final[tuple[str, ...]] = (
     "wheel_speed_rr_mps",
     "ignition_on",  # 1 when ignition/run; optional
     "door_open",  # 1 when any door is open; optional (marks a restored mass suspect)
+    "engine_brake_torque_nm",  # engine brake (retarder at the crank) torque, negative braking; heavy vehicles
+    "retarder_torque_nm",  # driveline retarder torque at the gearbox output, negative braking
 )
 N_INPUTS: Final[int] = len(INPUT_NAMES)
 INPUT_INDEX: Final[dict[str, int]] = {name: i for i, name in enumerate(INPUT_NAMES)}
@@ -66,7 +68,10 @@ IN_WHEEL_RR: Final = 19
 IN_IGNITION: Final = 20
 IN_DOOR_OPEN: Final = 21
 
-assert INPUT_NAMES[IN_DOOR_OPEN] == "door_open" and N_INPUTS == 22
+IN_ENGINE_BRAKE: Final = 22
+IN_RETARDER: Final = 23
+
+assert INPUT_NAMES[IN_RETARDER] == "retarder_torque_nm" and N_INPUTS == 24
 
 
 class EstimateStatus(IntEnum):

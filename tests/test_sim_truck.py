@@ -160,6 +160,17 @@ def test_ballast_spans_an_empty_to_a_full_truck_and_stays_a_cars_for_the_car() -
         run_scenario("rural", seed=2, ballast_kg=14000.0, duration_s=30.0)
 
 
+def test_the_plant_follows_the_configured_vehicle_and_refuses_a_contradicting_request() -> None:
+    from estimatord.sim.scenarios import reference_config
+
+    car_on_truck_road = run_scenario("truck-loading", seed=2, config=reference_config(), duration_s=20.0)
+    assert car_on_truck_road.meta["vehicle"] == "car" and car_on_truck_road.plant is not TRUCK_PLANT
+    truck_on_car_road = run_scenario("urban", seed=2, config=CFG, duration_s=20.0)
+    assert truck_on_car_road.plant is TRUCK_PLANT
+    with pytest.raises(ValueError, match="does not suit the configured vehicle"):
+        run_scenario("urban", seed=2, vehicle_kind="truck", config=reference_config(), duration_s=20.0)
+
+
 def test_the_loading_stop_adds_ten_tonnes_at_standstill() -> None:
     r = run_scenario("truck-loading", seed=2, ballast_kg=-10000.0)
     m, v = r.truth["mass_kg"], r.truth["v_mps"]

@@ -174,6 +174,21 @@ def _check_request(name: str, speed_trace: str | Path | None, ballast_kg: float,
         raise ValueError(f"ballast_kg must be within {lo:.0f}..{hi:.0f} kg for the {kind}")
 
 
+#: Above this nominal mass a vehicle is driven by the truck's plant (EU vehicle categories: N2/N3 and M2/M3
+#: are heavier than 3.5 t).
+HEAVY_VEHICLE_KG = 3500.0
+
+
+def _plant_kind(vehicle: VehicleParams, requested: str | None, plant: PlantParams | None) -> str:
+    """The plant a vehicle needs: the truck's above 3.5 t, the car's below; a request that contradicts the
+    vehicle is an error (a 2 t car's parameters behind a truck's engine would be a silent nonsense)."""
+    kind = "truck" if vehicle.mass_kg > HEAVY_VEHICLE_KG else "car"
+    if requested is not None and requested != kind and plant is None:
+        raise ValueError(f"the {requested} plant does not suit the configured vehicle "
+                         f"({vehicle.mass_kg:.0f} kg nominal: a {kind}); give a {requested}'s configuration")
+    return requested or kind
+
+
 def _error_model(errors: ErrorModel | str, torque_scale_error_pct: float | None) -> ErrorModel:
     em = ErrorModel.preset(errors) if isinstance(errors, str) else errors
     if torque_scale_error_pct is not None:
@@ -277,7 +292,6 @@ def run_scenario(name: str, seed: int = 0, ballast_kg: float = 0.0,
     truck's is ``config/truck_j1939.yaml``).
     """
     kind = vehicle_kind or (SCENARIOS[name].vehicle if name in SCENARIOS else "car")
-    _check_request(name, speed_trace, ballast_kg, kind)
     if config == "auto":
         config = truck_config() if kind == "truck" else reference_config()
     cfg: Config | None = config  # type: ignore[assignment]
@@ -286,6 +300,8 @@ def run_scenario(name: str, seed: int = 0, ballast_kg: float = 0.0,
             raise ValueError("run_scenario(config=None) needs a vehicle: there is no configuration to take "
                              "it from")
         vehicle = cfg.vehicle
+    kind = _plant_kind(vehicle, vehicle_kind, plant)
+    _check_request(name, speed_trace, ballast_kg, kind)
     plant = plant or (TRUCK_PLANT if kind == "truck" else PlantParams())
     em = _error_model(errors, torque_scale_error_pct)
     sdef = SCENARIOS[name]

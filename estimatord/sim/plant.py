@@ -28,6 +28,10 @@ m·g·C_mu·cos θ form of eq. 4b, see the reading notes.) Behind F_drive:
 * **brakes**: F_brake = gain·p with a hydraulic lag, the true gain varying per brake event and fading with
   disc temperature; at standstill the brakes (and the tyres' static rolling resistance) hold whatever is
   needed;
+* **endurance brakes** (heavy vehicles, :mod:`estimatord.sim.truck`; none on the car): an engine brake whose
+  torque joins the engine's at the crank (fuel off only, fading below its full speed) and a driveline
+  retarder braking the gearbox output (through the final drive, also mid-shift, fading at low speed); the
+  driver holds his speed with them on descents before he uses the service brake;
 * **body pitch** on the suspension: a second-order response to dv/dt (squat/dive), which the accelerometer
   cannot tell from gradient;
 * **driver**: follows the reference speed with a feed-forward of the trace's acceleration and of the hill he

@@ -90,8 +90,8 @@ def main() -> int:
     ap.add_argument("--without-endurance-inputs", action="store_true",
                     help="the estimator without the engine brake and retarder inputs (for comparison)")
     args = ap.parse_args()
-    print("| scenario | mass t | seeds | median % | p95 % | first VALID min (max) [max error then %] "
-          "| gradient RMS % | "
+    print("| scenario | mass t | seeds | median % | p95 % | first VALID tick min | first sustained VALID min "
+          "(max) [max error then %] | gradient RMS % | "
           "load change: error kg 5 min after (driving s to ±1 t) |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     t0 = time.perf_counter()

@@ -94,8 +94,8 @@ def test_round_trip_every_input(cfg: Config) -> None:
         t += 0.005
     inputs, ages = dec.snapshot(t)
     for name in INPUT_NAMES:
-        if name == "drive_force_n":
-            assert math.isnan(inputs[I[name]]) and math.isinf(ages[I[name]])  # not mapped
+        if name in ("drive_force_n", "engine_brake_torque_nm", "retarder_torque_nm"):
+            assert math.isnan(inputs[I[name]]) and math.isinf(ages[I[name]])  # not mapped on the car
             continue
         assert inputs[I[name]] == pytest.approx(NOMINAL[name], abs=TOL.get(name, 0.0) * 0.5 + 1e-9), name
         assert 0 <= ages[I[name]] <= cfg.messages[cfg.inputs[name].message].timeout_s

@@ -74,10 +74,11 @@ def test_reference_contents() -> None:
 
 def test_disabled_inputs_and_available() -> None:
     c = load_config(None)
-    assert c.disabled_inputs() == ["drive_force_n"]
+    # A car has no half-shaft torque sensor, no engine brake and no retarder.
+    assert c.disabled_inputs() == ["drive_force_n", "engine_brake_torque_nm", "retarder_torque_nm"]
     avail = c.available
     assert avail.dtype == bool and avail.shape == (len(INPUT_NAMES),)
-    assert not avail[INPUT_INDEX["drive_force_n"]] and avail.sum() == len(INPUT_NAMES) - 1
+    assert not avail[INPUT_INDEX["drive_force_n"]] and avail.sum() == len(INPUT_NAMES) - 3
 
 
 def test_leaving_inputs_out_disables_them(tmp_path: Path) -> None:
@@ -85,7 +86,8 @@ def test_leaving_inputs_out_disables_them(tmp_path: Path) -> None:
     del doc["inputs"]["brake_pressure_bar"]
     doc["inputs"]["door_open"] = None  # explicit "not mapped"
     c = load_config(write(tmp_path, doc))
-    assert c.disabled_inputs() == ["brake_pressure_bar", "drive_force_n", "door_open"]
+    assert c.disabled_inputs() == ["brake_pressure_bar", "drive_force_n", "door_open",
+                                   "engine_brake_torque_nm", "retarder_torque_nm"]
     assert not c.available[INPUT_INDEX["brake_pressure_bar"]]
 
 

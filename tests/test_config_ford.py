@@ -97,6 +97,7 @@ def test_check_config_passes(cfg: Config, capsys: pytest.CaptureFixture[str]) ->
 def test_disabled_inputs(cfg: Config) -> None:
     assert cfg.disabled_inputs() == [
         "lockup_engaged", "brake_pressure_bar", "abs_active", "esc_active", "ignition_on", "door_open",
+        "engine_brake_torque_nm", "retarder_torque_nm",
     ]  # fmt: skip
     assert all(m.cycle_time_s > 0 for m in cfg.input_messages())  # all supplied by the YAML
 

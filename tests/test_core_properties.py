@@ -37,6 +37,8 @@ RANGES: dict[str, tuple[float, float]] = {
     "wheel_speed_rr_mps": (0.0, 60.0),
     "ignition_on": (0.0, 1.0),
     "door_open": (0.0, 1.0),
+    "engine_brake_torque_nm": (-3000.0, 0.0),
+    "retarder_torque_nm": (-5000.0, 0.0),
 }
 assert tuple(RANGES) == INPUT_NAMES
 LO = np.array([r[0] for r in RANGES.values()])

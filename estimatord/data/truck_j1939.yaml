@@ -34,8 +34,16 @@ inputs:
   yaw_rate_rps: {message: VDC2, signal: YawRate}
   abs_active: {message: EBC1, signal: AntiLockBrakingActive, map: {0: 0, 1: 1}}
   esc_active: {message: EBC1, signal: ASRBrakeCtrlActive, map: {0: 0, 1: 1}}
+  # ERC1 SPN 520 is a percent of the retarder's reference torque (RC SPN 556), negative braking; the
+  # reference torques are taken from the configuration: 2500 Nm for the engine brake, 3500 Nm for the
+  # driveline retarder (a secondary retarder of that class).
+  engine_brake_torque_nm: {message: ERC1_EngineRetarder, signal: ActualRetarderPercentTorque, scale: 25.0}
+  retarder_torque_nm: {message: ERC1_DrivelineRetarder, signal: ActualRetarderPercentTorque, scale: 35.0}
 
 messages:
+  # One PGN (61440) from two senders: each message only from its own (the DBC's source address).
+  ERC1_EngineRetarder: {source_address: dbc}
+  ERC1_DrivelineRetarder: {source_address: dbc}
   ESTD_MassJ1939:
     counter: {signal: ESTD_MassJ1939_Counter}
     checksum: {signal: ESTD_MassJ1939_CRC, scheme: e2e-profile5, data_id: 0xFF10}
@@ -64,8 +72,9 @@ vehicle:
   brake_gain_n_per_bar: 30000.0     # unused: a J1939 truck reports no brake pressure; braking pauses
   # m_eq = (eta*(J_engine + J_gearbox_input)*(gear*final)^2 + J_wheels)/r^2 with J_engine + J_input = 4.0
   # kg m^2, J_wheels = 180 kg m^2 (the ten wheels of tractor and trailer), eta = 0.95, r = 0.507 m.
-  gear_equivalent_mass_kg: [27050.0, 16280.0, 9710.0, 5890.0, 3510.0, 2160.0, 1430.0, 900.0, 590.0, 410.0,
-                            310.0, 250.0]
+  # (J_wheels/r^2 alone is 700 kg in every gear.)
+  gear_equivalent_mass_kg: [27060.0, 16500.0, 10030.0, 6300.0, 3990.0, 2680.0, 1970.0, 1460.0, 1150.0, 970.0,
+                            860.0, 790.0]
   pitch_rad_per_mps2: 0.0015
   torque_accuracy_pct: 3.0          # J1939 percent torque: 1 % (25 Nm) resolution, engine map accuracy
   torque_offset_nm: 25.0

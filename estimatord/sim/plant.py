@@ -28,6 +28,10 @@ m·g·C_mu·cos θ form of eq. 4b, see the reading notes.) Behind F_drive:
 * **brakes**: F_brake = gain·p with a hydraulic lag, the true gain varying per brake event and fading with
   disc temperature; at standstill the brakes (and the tyres' static rolling resistance) hold whatever is
   needed;
+* **endurance brakes** (heavy vehicles, :mod:`estimatord.sim.truck`; none on the car): an engine brake whose
+  torque joins the engine's at the crank (fuel off only, fading below its full speed) and a driveline
+  retarder braking the gearbox output (through the final drive, also mid-shift, fading at low speed); the
+  driver holds his speed with them on descents before he uses the service brake;
 * **body pitch** on the suspension: a second-order response to dv/dt (squat/dive), which the accelerometer
   cannot tell from gradient;
 * **driver**: follows the reference speed with a feed-forward of the trace's acceleration and of the hill he
@@ -64,6 +68,7 @@ from estimatord.sim.plant_layout import (
     N_OUT,
     OUT_COLUMNS,
     P_COAST,
+    P_ENDUR_TAU,
     P_TAU_B,
     P_TAU_E,
     P_TAU_THR,
@@ -83,6 +88,7 @@ from estimatord.sim.plant_physics import (
     advance_motion,
     advance_shift,
     converter,
+    endurance_brakes,
     engine,
     gear_ratio,
     longitudinal,
@@ -115,13 +121,14 @@ def _controls(k: int, dt: float, s: Record, drive: DriveTables, road: RoadTables
 
 
 @njit(inline="always")
-def _substep(h: float, lags: tuple[float, float, float], s: Record, c: Record, road: RoadTables,
+def _substep(h: float, lags: tuple[float, float, float, float], s: Record, c: Record, road: RoadTables,
              pt: PowertrainTables, p: np.ndarray) -> None:  # pragma: no cover (jitted)
     """Pedal lags, engine, ratio, converter, resistances and eq. 1; the substep's values land in ``c``."""
-    al_thr, al_b, al_e = lags
+    al_thr, al_b, al_e, al_endur = lags
     s.thr += (s.thr_cmd - s.thr) * al_thr
     s.pb += (s.pcmd - s.pb) * al_b
     rpm_e = engine(s, pt, p, al_e)
+    endurance_brakes(s, p, al_endur, rpm_e)
     gear_ratio(s, c, pt, p)
     converter(s, c, pt, p, rpm_e)
     resistances(s, c, road, p)
@@ -140,7 +147,7 @@ def _compile_drive_loop(stages_digest: str) -> Callable[..., np.ndarray]:
         s = state[0]
         c = step[0]
         # Per-substep lag fractions are constants: computed once.
-        lags = (_lag(h, p[P_TAU_THR]), _lag(h, p[P_TAU_B]), _lag(h, p[P_TAU_E]))
+        lags = (_lag(h, p[P_TAU_THR]), _lag(h, p[P_TAU_B]), _lag(h, p[P_TAU_E]), _lag(h, p[P_ENDUR_TAU]))
         initial_state(s, drive, p)
         for k in range(n_out):
             t = k * dt

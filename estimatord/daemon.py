@@ -34,7 +34,7 @@ import numpy as np
 from estimatord.absence_log import AbsenceLog
 from estimatord.broadcast import Broadcaster, StatusHealth
 from estimatord.config import Config
-from estimatord.daemon_monitor import DaemonMonitor, rounded
+from estimatord.daemon_monitor import DaemonMonitor
 from estimatord.daemon_options import (
     EXIT_ALREADY_RUNNING,
     EXIT_FATAL,
@@ -57,9 +57,10 @@ from estimatord.persistence import StateKeeper
 from estimatord.pipeline import RESTORE_CONFIRM_S, STANDSTILL_MPS, TickEvent, TickPipeline  # noqa: F401
 from estimatord.realtime import settle_after_start
 from estimatord.tick_guard import TickGuard
+from estimatord.tick_log import TickLog
 from estimatord.ticker import RingStats, Ticker
-from estimatord.vocab.estimate import NO_ESTIMATE, Estimate
-from estimatord.vocab.types import IN_V, INPUT_NAMES, N_INPUTS, DaemonState, EstimateStatus
+from estimatord.vocab.estimate import NO_ESTIMATE
+from estimatord.vocab.types import IN_V, N_INPUTS, DaemonState
 
 
 class Daemon:
@@ -104,9 +105,7 @@ class Daemon:
         self._stall_file = Path(os.environ[STALL_ENV]) if os.environ.get(STALL_ENV) else None
         self._tick_fault_file = Path(os.environ[TICK_FAULT_ENV]) if os.environ.get(TICK_FAULT_ENV) else None
         self._lock: InstanceLock | None = None
-        self._available = np.asarray(config.available, dtype=bool)
-        self._bad_inputs = np.zeros(N_INPUTS, dtype=bool)
-        self._last_statuses: tuple[int, int] | None = None
+        self._tick_log = TickLog(self.log, np.asarray(config.available, dtype=bool))
         self.channel = self.options.channel or config.bus.channel
         self.interface = self.options.interface or config.bus.interface
         self.bus = ManagedBus(
@@ -323,7 +322,8 @@ class Daemon:
         result = self.pipeline.tick(now)
         self.absence.update(now)
         self.estimate = self.tick_guard.published(result.estimate, now)
-        self._track(result.inputs, self.estimate, result.events)
+        self.health.restored = self.pipeline.restored
+        self.health.invalid_inputs = self._tick_log.track(result.inputs, self.estimate, result.events)
         self.broadcaster.send_due(now, self.estimate, self._status_health())
 
     def _tick_failed(self, exc: Exception, now: float) -> None:
@@ -341,46 +341,6 @@ class Daemon:
             tick_failures_total=self.tick_guard.total,
             input_missing=self.absence.missing,
         )
-
-    def _track(self, inputs: np.ndarray, est: Estimate, events: list[TickEvent]) -> None:
-        """State changes worth an event; the restored flag and door/ignition edges come from the pipeline."""
-        p = self.pipeline
-        self.health.restored = p.restored
-        for ev in events:
-            if ev.kind == "restored_confirmed":
-                self.log.info("restored_mass_confirmed", mass_kg=round(est.mass_kg, 1))
-            elif ev.kind == "mass_suspect":
-                self.log.info(
-                    "mass_suspect", reason=ev.reason, mass_kg=round(ev.mass_kg, 1), std_kg=round(ev.std_kg, 1)
-                )
-        statuses = (int(est.mass_status), int(est.gradient_status))
-        if statuses != self._last_statuses:
-            bad = {EstimateStatus.INVALID, EstimateStatus.FAULT}
-            was_bad = self._last_statuses is not None and bool(bad & set(self._last_statuses))
-            # Every transition is an event at debug; those into or out of "unusable" at info.
-            level = (
-                "info" if (was_bad != bool(bad & set(statuses)) or self._last_statuses is None) else "debug"
-            )
-            getattr(self.log, level)(
-                "estimate_status",
-                mass_status=est.mass_status.name,
-                gradient_status=est.gradient_status.name,
-                mass_kg=rounded(est.mass_kg, 1),
-                gradient_pct=rounded(est.gradient_pct, 2),
-            )
-            self._last_statuses = statuses
-        # Names only when the set changes (a numpy mask per tick is cheap; a Python loop over 22 is not).
-        bad_inputs = self._available & ~np.isfinite(inputs)
-        if np.array_equal(bad_inputs, self._bad_inputs):
-            return
-        self._bad_inputs = bad_inputs
-        invalid = tuple(INPUT_NAMES[i] for i in np.flatnonzero(bad_inputs))
-        if invalid != self.health.invalid_inputs:
-            if invalid:
-                self.log.info("inputs_invalid", inputs=list(invalid))
-            else:
-                self.log.info("inputs_valid")
-            self.health.invalid_inputs = invalid
 
     def _on_frame(self, msg: can.Message, now: float) -> None:
         self.decoder.decode(msg, now)

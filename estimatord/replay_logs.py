@@ -46,7 +46,7 @@ from typing import TYPE_CHECKING, Any, Final, TextIO, cast
 
 import numpy as np
 
-from estimatord.fleet.columnar import gradient_stats, write_estimates
+from estimatord.fleet.columnar import write_estimates
 from estimatord.message_diagnostics import DEFAULT_MAX_DROP_PCT, add_max_drop_argument, judge_counters
 from estimatord.progress import ProgressBar
 from estimatord.replay_collector import MAX_GAP_S
@@ -59,7 +59,7 @@ from estimatord.replay_runs import (
     replay_serial,
     write_summary,
 )
-from estimatord.replay_summary import FileResult, report_and_summary, segment_summary, summarise
+from estimatord.replay_summary import FileResult, drive_fields, report_and_summary, summarise
 
 if TYPE_CHECKING:
     from estimatord.io.logs import LogReader
@@ -210,19 +210,8 @@ def replay_file(
     summary: dict[str, Any] = {"file": log, "format": reader.format, "frames": res.frames}
     problems = _judge(pipe, config, max_drop_pct, by_message, engine, summary) if res.frames else []
     summary.update(summarise(t_rel, res.rows, distance, pipe.dt, counters))
-    summary["t0_log_s"] = float(res.t_s[0]) if len(res.t_s) else None
-    summary["fingerprint"] = config.fingerprint()
-    summary["gradient_stats"] = gradient_stats(res.rows)
-    if by_message:
-        summary["decoder_by_message"] = by_message
-    summary["segments"] = len(res.segments)
-    summary["segment_list"] = segment_summary(res.segments, summary["t0_log_s"] or 0.0)
+    drive_fields(summary, res, config, by_message, reader.skipped_count)
     warnings = _time_warnings(log, res)
-    if res.time_backwards:
-        summary["time_backwards_frames"] = res.time_backwards
-    if reader.skipped_count:
-        summary["skipped_lines"] = reader.skipped_count
-    summary["mass_suspect_events"] = sum(1 for _, e in res.events if e.kind == "mass_suspect")
     csv_path, error = _write_csv(csv_path, res.frames, t_rel, res.rows, error, config.fingerprint())
     if error is not None:
         summary["error"] = error

@@ -185,3 +185,23 @@ def report_and_summary(
         path = write_report(Path(report_dir), overall, [(r.summary, r.plots) for r in results])
         print(f"report: {path}", file=out)
     return sum(1 for r in results if r.error or (r.input_problems and not allow_missing))
+
+
+def drive_fields(
+    summary: dict[str, Any], res: Any, config: Any, by_message: dict[str, Any], skipped: int
+) -> None:
+    """The summary's fields about the drive itself: start, fingerprint, gradient, segments, oddities."""
+    summary["t0_log_s"] = float(res.t_s[0]) if len(res.t_s) else None
+    summary["fingerprint"] = config.fingerprint()
+    from estimatord.fleet.columnar import gradient_stats
+
+    summary["gradient_stats"] = gradient_stats(res.rows)
+    if by_message:
+        summary["decoder_by_message"] = by_message
+    summary["segments"] = len(res.segments)
+    summary["segment_list"] = segment_summary(res.segments, summary["t0_log_s"] or 0.0)
+    if res.time_backwards:
+        summary["time_backwards_frames"] = res.time_backwards
+    if skipped:
+        summary["skipped_lines"] = skipped
+    summary["mass_suspect_events"] = sum(1 for _, e in res.events if e.kind == "mass_suspect")

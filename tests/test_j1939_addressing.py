@@ -112,3 +112,14 @@ def test_outputs_go_out_from_the_configured_source_address(tmp_path: Path) -> No
     cfg = load_config(_truck_with(tmp_path, {"ESTD_MassJ1939": mass}))
     assert cfg.messages["ESTD_MassJ1939"].frame_id == 0x18FF102A
     assert cfg.messages["ESTD_GradientJ1939"].frame_id == 0x18FF11E8  # the DBC's address, unless configured
+
+
+def test_check_config_on_the_truck_configuration(capsys: pytest.CaptureFixture[str]) -> None:
+    from estimatord.cli import main
+
+    assert main(["check-config", str(TRUCK)]) == 0
+    out = capsys.readouterr().out
+    assert "OK (reference tractor-trailer" in out
+    assert "in  EEC1 PGN 61444 (0xF004, any sender)" in out
+    assert "in  ERC1_EngineRetarder PGN 61440 (0xF000, from 0x0F)" in out
+    assert "out cvw: CVW 0x18FE70E8" in out

@@ -26,6 +26,7 @@ def test_a_valid_mass_goes_out_as_gross_combination_weight() -> None:
     raw = _decode(msg)
     assert raw["GrossCombinationVehicleWeight"] * 10 == 31230  # 10 kg/bit (SPN 1760)
     assert raw["PoweredVehicleWeight"] == 0xFFFF  # not estimated: not available
+    assert msg.data[4:] == b"\xff" * 4  # J1939: the bytes a group does not use are all ones
 
 
 def test_an_untrusted_mass_is_not_available() -> None:

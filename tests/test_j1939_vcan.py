@@ -60,7 +60,10 @@ def test_daemon_reads_j1939_from_a_played_log_and_sends_cvw(vcan_channel: str, t
     # canplayer plays the log's interface (the simulator's) onto the test's bus.
     log_iface = log.read_text().split(maxsplit=2)[1]
     wait = 60.0 * TIMEOUT_SCALE
-    dump = subprocess.Popen(["candump", "-L", vcan_channel], stdout=subprocess.PIPE, text=True)
+    # To a file: a pipe nobody reads during the play would fill and block candump (its frames then lost).
+    dump_path = tmp_path / "candump.log"
+    dump_file = dump_path.open("w")
+    dump = subprocess.Popen(["candump", "-L", vcan_channel], stdout=dump_file)
     d = DaemonProc(["--config", str(TRUCK), "--channel", vcan_channel, "--interface", "socketcan",
                     "--state-file", str(tmp_path / "state.json")])  # fmt: skip
     try:
@@ -82,7 +85,9 @@ def test_daemon_reads_j1939_from_a_played_log_and_sends_cvw(vcan_channel: str, t
     finally:
         d.kill()
         dump.terminate()
-        text, _ = dump.communicate(timeout=30)
+        dump.wait(30)
+        dump_file.close()
+    text = dump_path.read_text()
     source = j1939.source_address(config.messages["CVW"].frame_id)
     cvw = _cvw_lines(text, source)
     assert len(cvw) >= DRIVE_S / 2, len(cvw)  # 1 s cycle over the play (the guest may stretch it)
@@ -99,3 +104,4 @@ def test_daemon_reads_j1939_from_a_played_log_and_sends_cvw(vcan_channel: str, t
         assert "PoweredVehicleWeight: NotAvailable" in ln, ln
         gcw = ln.split("GrossCombinationVehicleWeight: ", 1)[1].rstrip(")")
         assert gcw == "NotAvailable" or lo <= float(gcw.split()[0]) <= hi, ln
+    assert all(ln.split("#", 1)[1][8:16].upper() == "FFFFFFFF" for ln in cvw)  # unused bytes all ones

@@ -96,7 +96,9 @@ class _TxMessage:
             values[self.checksum_signal] = 0  # computed over the encoded bytes below
         if self.checksum is not None and self.checksum.covers and self.checksum_signal is not None:
             values[self.checksum_signal] = self.checksum.compute_signals(values)
-        data = bytearray(self.db_msg.encode(values, scaling=False, padding=False, strict=False))
+        # J1939-71: bits a group does not use are sent as 1 ("not available"); elsewhere as 0.
+        j1939 = getattr(self.db_msg, "protocol", None) == "j1939"
+        data = bytearray(self.db_msg.encode(values, scaling=False, padding=j1939, strict=False))
         if self.checksum is not None and not self.checksum.covers:
             self.checksum.apply(data)
         return can.Message(

@@ -363,3 +363,12 @@ def test_fingerprint_tracks_dbc_content(tmp_path: Path) -> None:
     doc["dbc"] = ["b.dbc", "builtin:estimatord_outputs.dbc"]
     fb = load_config(write(tmp_path, doc, "b.yaml")).fingerprint()
     assert fa != fb and len(fa) == 16 and fa == load_config(tmp_path / "a.yaml").fingerprint()
+
+
+@pytest.mark.parametrize("name", ["reference.yaml", "truck_j1939.yaml"])
+def test_no_shipped_configuration_is_valid_on_its_prior(name: str) -> None:
+    """VALID means a 2σ band within the tolerance: a prior that narrow would publish the nominal mass as
+    known before any data (the truck once had the car's 300 kg, 2 % of 30 t, and its CVW went out)."""
+    c = load_config(data_path(name))
+    band_pct = 200.0 * c.output.initial_mass_std_kg / c.vehicle.mass_kg
+    assert band_pct > c.output.mass_valid_tolerance_pct, band_pct

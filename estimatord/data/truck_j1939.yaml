@@ -89,7 +89,12 @@ estimator:
 
 supervisor: {}
 
-output: {}
+output:
+  # A truck's mass is not known to 300 kg (the car's default): 15 t empty to 44 t full around the nominal 30 t.
+  # With the car's prior the 2σ band (600 kg, 2 % of 30 t) passed the 5 % VALID rule before any data: CVW
+  # published the nominal as a weight. 10 t also widens a restored mass (the load may differ between drives).
+  initial_mass_std_kg: 10000.0
+  restored_std_widen_kg: 10000.0
 
 outputs:
   mass: {message: ESTD_MassJ1939, enabled: true}

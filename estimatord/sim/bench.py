@@ -272,24 +272,32 @@ class BenchOutcome:
     checks: list[dict[str, Any]] = field(default_factory=list)
 
 
+def run_units(run: Any, units: Sequence[Any], workers: int | None, progress: Any) -> list[UnitResult]:
+    """``run(unit)`` for every unit, in this process or on a pool of ``workers`` (default: one per core, at
+    most one per unit); ``progress(done, total, unit)`` after each."""
+    n_workers = workers if workers is not None else max(1, min(len(units), os.cpu_count() or 1))
+    if n_workers <= 1:
+        results = []
+        for k, u in enumerate(units):
+            results.append(run(u))
+            if progress:
+                progress(k + 1, len(units), u)
+        return results
+    results = []
+    with ProcessPoolExecutor(max_workers=n_workers) as pool:
+        for k, res in enumerate(pool.map(run, units)):
+            results.append(res)
+            if progress:
+                progress(k + 1, len(units), res.unit)
+    return results
+
+
 def run_bench(plan: BenchPlan, seed_sets: Sequence[str] = ("tuning", "evaluation"),
               workers: int | None = None, overrides: tuple[tuple[str, str, Any], ...] = (),
               progress: Any = None, calibration: Any = None) -> BenchOutcome:
     t0 = time.perf_counter()
     units = plan_units(plan, seed_sets, overrides, calibration)
-    n_workers = workers if workers is not None else max(1, min(len(units), os.cpu_count() or 1))
-    results: list[UnitResult] = []
-    if n_workers <= 1:
-        for k, u in enumerate(units):
-            results.append(run_unit(u))
-            if progress:
-                progress(k + 1, len(units), u)
-    else:
-        with ProcessPoolExecutor(max_workers=n_workers) as pool:
-            for k, res in enumerate(pool.map(run_unit, units)):
-                results.append(res)
-                if progress:
-                    progress(k + 1, len(units), res.unit)
+    results = run_units(run_unit, units, workers, progress)
     rows, extras = aggregate(results, plan.ballast_kg)
     outcome = BenchOutcome(rows, extras, plan, time.perf_counter() - t0, len(units), overrides)
     outcome.checks = check_bars(rows)

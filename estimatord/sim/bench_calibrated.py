@@ -15,15 +15,21 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from estimatord.sim.bench import BenchOutcome, BenchPlan, Unit, UnitResult, aggregate, stated_accuracy
+from estimatord.sim.bench import (
+    BenchOutcome,
+    BenchPlan,
+    Unit,
+    UnitResult,
+    aggregate,
+    run_units,
+    stated_accuracy,
+)
 from estimatord.sim.bench_claims import SURFACE_SCENARIOS
 
 CALIBRATION_SCENARIO = "urban"  # stops, braking events, gears 3-5: the excitation the fit needs
@@ -138,13 +144,7 @@ def run_calibrated_bench(plan: BenchPlan, workers: int | None = None, progress: 
     for b in plan.torque_scale_errors:
         cals[b], docs[f"{b:g}"] = calibrate_on_drive(b)
     units = calibrated_units(plan, cals)
-    n_workers = workers if workers is not None else max(1, min(len(units), os.cpu_count() or 1))
-    results: list[UnitResult] = []
-    with ProcessPoolExecutor(max_workers=n_workers) as pool:
-        for k, res in enumerate(pool.map(run_cal_unit, units)):
-            results.append(res)
-            if progress:
-                progress(k + 1, len(units), res.unit)
+    results = run_units(run_cal_unit, units, workers, progress)
     rows, extras = aggregate(results, plan.ballast_kg)
     extras["calibrations"] = {
         b: {k: {"value": p["value"], "std": p["std"]} for k, p in d["parameters"].items()}

@@ -47,7 +47,12 @@ from typing import TYPE_CHECKING, Any, Final, TextIO, cast
 import numpy as np
 
 from estimatord.fleet.columnar import write_estimates
-from estimatord.message_diagnostics import DEFAULT_MAX_DROP_PCT, add_max_drop_argument, judge_counters
+from estimatord.message_diagnostics import (
+    DEFAULT_MAX_DROP_PCT,
+    add_max_drop_argument,
+    judge_counters,
+    judge_decoder,
+)
 from estimatord.progress import ProgressBar
 from estimatord.replay_collector import MAX_GAP_S
 from estimatord.replay_runs import (
@@ -234,8 +239,7 @@ def _judge(
     """The per-message verdict (message_diagnostics): from the frame path's decoder, whose absences are
     closed at the end, or from the vector engine's counts (which have no absence count, ``timeout``)."""
     if engine != "vector":
-        pipe.decoder.close()
-        by_message = pipe.decoder.message_counters
+        return judge_decoder(pipe.decoder, config, max_drop_pct, summary)
     return judge_counters(by_message, config, max_drop_pct, summary)
 
 

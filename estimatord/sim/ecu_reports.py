@@ -79,7 +79,8 @@ def ar1(rng: np.random.Generator, n: int, sigma: float, tau_s: float, dt: float)
         return np.zeros(n)
     phi = math.exp(-dt / tau_s)
     w = rng.standard_normal(n)
-    return sigma * _ar1(w, phi)  # y_k = φ·y_k-1 + √(1-φ²)·w_k: unit variance, starting at y_0 ~ N(0, 1)
+    # y_k = φ·y_k-1 + √(1-φ²)·w_k: unit variance, starting at y_0 ~ N(0, 1)
+    return np.asarray(sigma * _ar1(w, phi))
 
 
 def quantise(x: np.ndarray, step: float, offset: float = 0.0) -> np.ndarray:

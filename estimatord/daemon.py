@@ -2,14 +2,13 @@
 
 One asyncio event loop, no busy threads; its clock is the daemon's only time source (:mod:`estimatord.clock`).
 
-- :class:`~estimatord.io.reconnect.ManagedBus` reads the bus once per tick (the one reader) and hands each
-  frame's fields to the :class:`InputDecoder` (``decode_fields``: no ``can.Message`` on the hot path); it
-  sends without blocking and reconnects after the interface goes away.
-- The control task waits on a :class:`~estimatord.ticker.Ticker` (deadlines, no drift, overruns counted),
-  whose ticks run as timer callbacks of the loop (:meth:`~estimatord.ticker.Ticker.run`); each tick runs
+- :class:`~estimatord.io.reconnect.ManagedBus` reads the bus once per wake (the one reader) and hands each
+  frame's fields to the :class:`InputDecoder`; it sends without blocking and reconnects.
+- The control task's :class:`~estimatord.ticker.Ticker` (deadlines, no drift, overruns counted) wakes once
+  per output slot (:mod:`estimatord.wakes`) as a timer callback of the loop; each of the wake's ticks runs
   the :class:`~estimatord.pipeline.TickPipeline` (snapshot, one jitted step, door/ignition feedback, the
-  published :class:`Estimate`) and the :class:`~estimatord.broadcast.Broadcaster` sends each output frame
-  that is due on its own cycle grid.
+  published :class:`Estimate`) on the frames received by its deadline, and the wake's own tick has the
+  :class:`~estimatord.broadcast.Broadcaster` send each output frame that is due on its own cycle grid.
 - Side tasks (:mod:`estimatord.daemon_monitor`, :mod:`estimatord.persistence`): watchdog pings (only while
   ticks progress), the periodic summary, saving the learned mass every ``state.save_interval_s``.
 
@@ -51,11 +50,11 @@ from estimatord.interruptible import run_unless_stopped
 from estimatord.io.bus import log_receive_queue, open_bus
 from estimatord.io.notify import SystemdNotifier
 from estimatord.io.reconnect import LinkState, ManagedBus
-from estimatord.io.state import AlreadyRunning, InstanceLock
+from estimatord.io.state import InstanceLock
 from estimatord.jit_status import core_compiles, log_warm_up
 from estimatord.logging_setup import LogOnce, get_logger
 from estimatord.message_diagnostics import inputs_by_message
-from estimatord.persistence import StateKeeper
+from estimatord.persistence import StateKeeper, take_instance_lock
 from estimatord.pipeline import RESTORE_CONFIRM_S, STANDSTILL_MPS, TickEvent, TickPipeline  # noqa: F401
 from estimatord.realtime import settle_after_start
 from estimatord.tick_guard import TickGuard
@@ -63,6 +62,7 @@ from estimatord.tick_log import TickLog
 from estimatord.ticker import RingStats, Tick, Ticker
 from estimatord.vocab.estimate import NO_ESTIMATE
 from estimatord.vocab.types import IN_V, N_INPUTS, DaemonState
+from estimatord.wakes import ticks_per_wake
 
 
 class Daemon:
@@ -95,6 +95,7 @@ class Daemon:
         # locked to wall time (× scale) through a short stall; longer stalls are skipped. Both are overruns.
         self.ticker = Ticker(period, catch_up=max(1, math.ceil(0.05 / period - 1e-9)))
         self._max_ticks: int | None = None  # --duration in ticks (set when the ticks start)
+        self.ticks_run = 0
         self.cpu = RingStats(4096)  # CPU seconds per tick (thread time)
         self.health = Health()
         self.frame_faults = LogOnce(self.log, "daemon_fault")  # packing, tick, state-save failures
@@ -111,17 +112,22 @@ class Daemon:
         self._tick_log = TickLog(self.log, np.asarray(config.available, dtype=bool))
         self.channel = self.options.channel or config.bus.channel
         self.interface = self.options.interface or config.bus.interface
+        custom = self.options.bus_factory is not None
+        per_wake = self.options.ticks_per_wake
+        #: Ticks per wake of the loop (:mod:`estimatord.wakes`); > 1 holds frames until their tick.
+        self.per_wake = per_wake or ticks_per_wake(config, self.dt, self.interface, custom)
         self.bus = ManagedBus(
             self._open_bus,
             channel=self.channel,
             interface=self.interface if self.options.bus_factory is None else "custom",
-            on_message=self._on_frame,
+            on_message=self.decoder.decode,
             log=self.log,
             on_frame=self.decoder.decode_fields,  # the batch's frames, stamped with the tick's time
             on_state=self._on_link_state,
             on_up=self._on_link_up,
             poll_s=self.options.link_poll_s,
             backoff_max_s=self.options.backoff_max_s,
+            frame_clock=self.options.frame_clock,
         )
         packer = OutputPacker(config, on_mark=self._output_marked)
         self.broadcaster = Broadcaster(config, packer, self.bus.send, self.frame_faults, scale)
@@ -188,6 +194,7 @@ class Daemon:
                 interface=self.interface,
                 channel=self.channel,
                 rate_hz=round(1.0 / self.dt, 3),
+                ticks_per_wake=self.per_wake,
                 time_scale=self.options.time_scale,
                 method=self.config.estimator.method,
                 inputs_not_mapped=self.config.disabled_inputs(),
@@ -221,18 +228,8 @@ class Daemon:
         """The instance lock beside the state file; False if another daemon holds it."""
         if not self.options.take_lock:
             return True
-        self._lock = InstanceLock(self.state_path.with_name(self.state_path.name + ".lock"))
-        try:
-            self._lock.acquire()
-        except AlreadyRunning as exc:
-            self.log.error("already_running", problem=str(exc))
-            self._lock = None
-            return False
-        except OSError as exc:
-            # A read-only state folder must not stop the estimator: run without the lock and say so.
-            self.log.warning("lock_unavailable", path=str(self._lock.path), error=str(exc))
-            self._lock = None
-        return True
+        running_elsewhere, self._lock = take_instance_lock(self.state_path, self.log)
+        return not running_elsewhere
 
     def request_stop(self, reason: str = "request") -> None:
         if self.stop_reason is None:
@@ -306,10 +303,9 @@ class Daemon:
         """Tick until the duration is reached (True) or the tests' stall file appears (False)."""
         stalled = False
 
-        def on_tick(tick: Tick) -> bool:
+        def on_wake(ticks: list[Tick]) -> bool:
             nonlocal stalled
-            self._tick(tick)
-            if self._max_ticks is not None and self.ticker.ticks >= self._max_ticks:
+            if not self._wake(ticks):
                 self.request_stop("duration reached")
                 return False
             stalled = self._stall_file is not None and self._stall_file.exists()
@@ -317,24 +313,40 @@ class Daemon:
 
         if self._stall_file is not None and self._stall_file.exists():
             return False
-        await self.ticker.run(on_tick)
+        await self.ticker.run_wakes(on_wake, self.per_wake)
         return not stalled
 
-    def _tick(self, tick: Tick) -> None:
+    def _wake(self, ticks: list[Tick]) -> bool:
+        """One wake: the frames since the last, then each tick on the frames received by its deadline
+        (:mod:`estimatord.wakes`); the wake's own tick (the last) runs at the wake-up time and sends the
+        frames due at its deadline. False once the duration is reached."""
         c0 = time.thread_time()
-        try:
-            self._step(tick.woke)
-        except Exception as exc:  # nothing but a signal stops the loop: roll back, FAULT on the bus
-            self._tick_failed(exc, tick.woke)
-        else:
-            self.tick_guard.succeeded()
+        hold = self.per_wake > 1
+        self.bus.poll(hold=hold)  # frames since the last wake: decoded now, or held for their ticks
+        last = len(ticks) - 1
+        go_on = True
+        for i, tick in enumerate(ticks):
+            now = tick.woke if i == last else tick.deadline
+            if hold:
+                self.bus.release(None if i == last else tick.deadline, now)
+            send_at = tick.deadline if i == last else None
+            try:
+                self._step(now, send_at)
+            except Exception as exc:  # nothing but a signal stops the loop: roll back, FAULT on the bus
+                self._tick_failed(exc, now, send_at)
+            else:
+                self.tick_guard.succeeded()
+            self.ticks_run += 1
+            if self.options.on_tick is not None:
+                self.options.on_tick(self)
+            if self._max_ticks is not None and self.ticks_run >= self._max_ticks:
+                go_on = False
+                break
         self.cpu.add(time.thread_time() - c0)
-        self.monitor.last_tick_at = tick.woke
-        if self.options.on_tick is not None:
-            self.options.on_tick(self)
+        self.monitor.last_tick_at = ticks[-1].woke
+        return go_on
 
-    def _step(self, now: float) -> None:
-        self.bus.poll()  # the frames queued since the last tick, stamped with this tick's time
+    def _step(self, now: float, send_at: float | None) -> None:
         if self._tick_fault_file is not None and self._tick_fault_file.exists():
             raise RuntimeError(f"injected tick fault ({TICK_FAULT_ENV})")
         result = self.pipeline.tick(now)
@@ -345,14 +357,15 @@ class Daemon:
             result.inputs, self.estimate, result.events, result.bad_inputs
         )
         # The health (and the first log line of a new input fault kind) only at the ticks that send.
-        if self.broadcaster.any_due(now):
-            self.broadcaster.send_due(now, self.estimate, self._status_health())
+        if send_at is not None and self.broadcaster.any_due(send_at):
+            self.broadcaster.send_due(send_at, self.estimate, self._status_health())
 
-    def _tick_failed(self, exc: Exception, now: float) -> None:
-        """Estimator back to its last good state; FAULT (no value) on the bus in this tick's due frames."""
+    def _tick_failed(self, exc: Exception, now: float, send_at: float | None) -> None:
+        """Estimator back to its last good state; FAULT (no value) on the bus in the wake's due frames."""
         self.tick_guard.failed(exc, now)
         self.estimate = self.tick_guard.published(self.estimate, now)
-        self.broadcaster.send_due(now, self.estimate, self._status_health())
+        if send_at is not None:
+            self.broadcaster.send_due(send_at, self.estimate, self._status_health())
 
     def _status_health(self) -> StatusHealth:
         return StatusHealth(
@@ -363,9 +376,6 @@ class Daemon:
             tick_failures_total=self.tick_guard.total,
             input_missing=self.absence.missing,
         )
-
-    def _on_frame(self, msg: can.Message, now: float) -> None:
-        self.decoder.decode(msg, now)
 
     def _on_link_state(self, state: LinkState, reason: str) -> None:
         self.health.link = state

@@ -56,6 +56,11 @@ class DaemonOptions:
     take_lock: bool = True
     channel: str | None = None  # overrides config.bus.channel
     interface: str | None = None  # overrides config.bus.interface
+    #: Ticks served per wake of the control loop (:mod:`estimatord.wakes`); None: decided from the
+    #: interface and the output cycles. More than 1 needs frames with their own receive times.
+    ticks_per_wake: int | None = None
+    #: The clock of those receive times: "realtime" (the kernel's), or "loop" (the tests' virtual clock).
+    frame_clock: str = "realtime"
     #: Bus link watching and reconnect backoff (s, on the loop's clock).
     link_poll_s: float = 0.2
     backoff_max_s: float = 2.0

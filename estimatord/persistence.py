@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from estimatord.config import Config
-from estimatord.io.state import LearnedState, load_state, save_state
+from estimatord.io.state import AlreadyRunning, InstanceLock, LearnedState, load_state, save_state
 from estimatord.io.state_trust import remove_stale_temps
 from estimatord.pipeline import TickPipeline
 
@@ -123,3 +123,19 @@ class StateKeeper:
             st = self.to_save()
             if st is not None:
                 await loop.run_in_executor(None, self.write, st)
+
+
+def take_instance_lock(state_path: Path, log: Any) -> tuple[bool, InstanceLock | None]:
+    """The instance lock beside the state file: (another daemon holds it, the lock taken or None).
+
+    A read-only state folder must not stop the estimator: it runs without the lock and says so."""
+    lock = InstanceLock(state_path.with_name(state_path.name + ".lock"))
+    try:
+        lock.acquire()
+    except AlreadyRunning as exc:
+        log.error("already_running", problem=str(exc))
+        return True, None
+    except OSError as exc:
+        log.warning("lock_unavailable", path=str(lock.path), error=str(exc))
+        return False, None
+    return False, lock

@@ -8,6 +8,12 @@ skipped; both count as overruns, and the tick that runs reports how many it repl
 
 Lateness (wake-up time minus deadline) is kept in a fixed ring buffer, so the p50/p99/max figures cost one
 array store per tick and a sort only when a summary is asked for.
+
+:meth:`Ticker.run` can wake once per ``per_wake`` deadlines (a *wake*): at the last deadline of each group of
+``per_wake`` consecutive ones, serving the whole group back to back. The ticks before the wake's own run after
+their deadlines by design (nothing outside the process sees them; their inputs are the frames stamped up to
+their deadlines, see :mod:`estimatord.daemon`), so lateness and overruns are those of the wake: its own
+deadline is what the caller's output frames are due at.
 """
 
 from __future__ import annotations
@@ -145,9 +151,42 @@ class Ticker:
         resume the awaiting task; a timer callback is one pass. A callback that comes a hair early (timer
         granularity) is scheduled again for its deadline.
         """
+        return self.run_wakes(lambda ticks: on_tick(ticks[0]), 1)
+
+    def run_wakes(self, on_wake: Callable[[list[Tick]], bool], per_wake: int) -> asyncio.Future[None]:
+        """:meth:`run` waking once per ``per_wake`` deadlines: ``on_wake`` gets the group's ticks, in order,
+        at the group's last deadline (module docstring). ``per_wake`` 1 is :meth:`run`."""
+        if per_wake < 1:
+            raise ValueError(f"per_wake must be at least 1, got {per_wake!r}")
         if self._start is None:
             self.start()
-        return _TickTimer(self, on_tick).done
+        return _TickTimer(self, on_wake, per_wake).done
+
+    def wake_deadline(self, per_wake: int) -> float:
+        """The deadline of the next wake that serves ``per_wake`` ticks."""
+        return self.next_deadline + (per_wake - 1) * self.period
+
+    def _serve_wake(self, now: float, per_wake: int) -> list[Tick]:
+        """The ticks for a wake-up at ``now`` (at or after :meth:`wake_deadline`): the group, and the later
+        deadlines that have passed too (up to ``catch_up`` of them; older ones beyond that are skipped)."""
+        if per_wake == 1:
+            return [self._serve(now)]
+        first = self._n
+        passed = per_wake + int((now - self.wake_deadline(per_wake)) // self.period)
+        skipped = max(0, passed - per_wake - self.catch_up)
+        served = passed - skipped
+        self._n += skipped
+        self.skipped += skipped
+        self.late += served - per_wake
+        ticks = [
+            Tick(index=n, deadline=self.started_at + n * self.period, woke=now, skipped=skipped)
+            for n in range(first + skipped, first + passed)
+        ]
+        self.lateness.add(now - ticks[-1].deadline)
+        self._n = first + passed
+        self.ticks += served
+        return ticks
+
 
     def _serve(self, now: float) -> Tick:
         """The tick for a wake-up at ``now`` (at or after the next deadline)."""
@@ -173,14 +212,15 @@ class Ticker:
 
 
 class _TickTimer:
-    """:meth:`Ticker.run`'s chain of timers: one ``call_at`` per deadline, cancelled with the future."""
+    """:meth:`Ticker.run_wakes`' chain of timers: one ``call_at`` per wake, cancelled with the future."""
 
-    def __init__(self, ticker: Ticker, on_tick: Callable[[Tick], bool]) -> None:
+    def __init__(self, ticker: Ticker, on_wake: Callable[[list[Tick]], bool], per_wake: int) -> None:
         self._loop = asyncio.get_running_loop()
         self._ticker = ticker
-        self._on_tick = on_tick
+        self._on_wake = on_wake
+        self._per_wake = per_wake
         self.done: asyncio.Future[None] = self._loop.create_future()
-        self._handle = self._loop.call_at(ticker.next_deadline, self._fire)
+        self._handle = self._loop.call_at(ticker.wake_deadline(per_wake), self._fire)
         self.done.add_done_callback(self._stopped)
 
     def _stopped(self, _fut: asyncio.Future[None]) -> None:
@@ -189,18 +229,18 @@ class _TickTimer:
     def _fire(self) -> None:
         if self.done.done():
             return
-        ticker = self._ticker
+        ticker, per_wake = self._ticker, self._per_wake
         now = self._loop.time()
-        if now >= ticker.next_deadline:
+        if now >= ticker.wake_deadline(per_wake):
             try:
-                go_on = self._on_tick(ticker._serve(now))
+                go_on = self._on_wake(ticker._serve_wake(now, per_wake))
             except Exception as exc:  # the awaiting task gets it, as from an awaited next()
                 self.done.set_exception(exc)
                 return
             if not go_on:
                 self.done.set_result(None)
                 return
-        self._handle = self._loop.call_at(ticker.next_deadline, self._fire)
+        self._handle = self._loop.call_at(ticker.wake_deadline(per_wake), self._fire)
 
 
 def _loop_time() -> float:

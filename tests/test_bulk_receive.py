@@ -6,7 +6,9 @@ through python-can's ``recv``."""
 from __future__ import annotations
 
 import random
+import select
 import socket
+import time
 from typing import Any
 
 import can
@@ -15,7 +17,9 @@ import pytest
 from can.interfaces.udp_multicast.utils import pack_message
 
 from estimatord.io.datagram_rx import DatagramReader, matches
+from estimatord.io.frame_hold import SO_TIMESTAMPNS, TIMESPEC, realtime_offset
 from estimatord.io.link import CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG, FRAME
+from estimatord.io.raw_rx import RawReader
 from estimatord.io.reconnect import ManagedBus
 from estimatord.logging_setup import get_logger
 
@@ -118,7 +122,7 @@ def test_socketcan_frames_reach_the_sink_or_on_message_alike(with_sink: bool) ->
         on_frame=(lambda *f: fields.append(f)) if with_sink else None,
     )
     mb.bus = object()  # type: ignore[assignment]  # poll() reads the raw socket when a bus is open
-    mb._raw = _ScriptedCanSocket(frames)  # type: ignore[assignment]
+    mb._raw_reader = RawReader(_ScriptedCanSocket(frames))  # type: ignore[arg-type]
     mb.poll()
     now = fields[0][-1]
     assert fields == [
@@ -127,3 +131,73 @@ def test_socketcan_frames_reach_the_sink_or_on_message_alike(with_sink: bool) ->
         (0x456, False, True, b"", now),
     ]
     assert mb.counters.rx_frames == 3 and mb.counters.rx_error_frames == 1 and mb.counters.bus_off == 1
+
+
+class _StampedCanSocket:
+    """A socketcan socket whose frames carry a kernel receive time (SO_TIMESTAMPNS), or none (None)."""
+
+    def __init__(self, frames: list[tuple[bytes, float | None]]) -> None:
+        self.frames = frames
+
+    def recvmsg(self, size: int, ancillary_size: int) -> tuple[bytes, list[Any], int, Any]:
+        if not self.frames:
+            raise BlockingIOError
+        frame, at = self.frames.pop(0)
+        if at is None:
+            return frame, [], 0, None
+        sec = int(at)
+        stamp = TIMESPEC.pack(sec, round((at - sec) * 1e9))
+        return frame, [(socket.SOL_SOCKET, SO_TIMESTAMPNS, stamp)], 0, None
+
+
+def test_held_frames_reach_the_tick_of_their_receive_time() -> None:
+    frames = [
+        (FRAME.pack(0x101, 1, b"\x01" + bytes(7)), 10.004),
+        (FRAME.pack(0x102, 1, b"\x02" + bytes(7)), 10.010),  # at tick 10.010 exactly: that tick's
+        (FRAME.pack(0x103, 1, b"\x03" + bytes(7)), 10.013),
+        (FRAME.pack(CAN_ERR_FLAG | 0x40, 8, bytes(8)), 10.014),  # an error frame is taken at once
+        (FRAME.pack(0x104, 1, b"\x04" + bytes(7)), None),  # no receive time: held at the read's time
+    ]
+    got: list[tuple[Any, ...]] = []
+    mb = ManagedBus(
+        lambda: None,  # type: ignore[arg-type, return-value]  # never opened: the socket is given
+        channel="test",
+        interface="test",
+        on_message=lambda m, now: got.append(("message", m.arbitration_id, now)),
+        log=get_logger("test"),
+        on_frame=lambda *f: got.append(f),
+        frame_clock="loop",  # the stamps are on the loop's clock already
+    )
+    mb.bus = object()  # type: ignore[assignment]
+    mb._raw_reader = RawReader(_StampedCanSocket(frames))  # type: ignore[arg-type]
+    mb.poll(hold=True)
+    assert got == [] and len(mb.held) == 4 and mb.counters.bus_off == 1 and mb.held.unstamped == 1
+    assert mb.release(10.010, now=10.010) == 2
+    assert mb.release(10.020, now=10.020) == 1
+    assert mb.release(None, now=10.021) == 1
+    assert got == [
+        (0x101, False, False, b"\x01", 10.010),
+        (0x102, False, False, b"\x02", 10.010),
+        (0x103, False, False, b"\x03", 10.020),
+        (0x104, False, False, b"\x04", 10.021),
+    ]
+    assert len(mb.held) == 0 and mb.counters.rx_frames == 4
+
+
+def test_datagrams_carry_the_kernels_receive_time() -> None:
+    rx, tx = _pair()
+    with rx, tx:
+        rx.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)  # as python-can's udp_multicast sets it
+        before = time.monotonic()
+        for ident in (0x100, 0x100):
+            tx.send(pack_message(can.Message(arbitration_id=ident, data=b"\x01", is_extended_id=False)))
+        select.select([rx], [], [], 5.0)  # failure guard only: wait until the datagrams are there
+        time.sleep(0.05)  # the second one too; their stamps were taken when they arrived, not read
+        now = time.monotonic()
+        got: list[tuple[Any, ...]] = []
+        reader = DatagramReader(rx, FILTERS, fd=False)
+        n = reader.drain(now, lambda *f: got.append(f), lambda *f: None, print, offset=realtime_offset(now))
+        assert n == 2 and reader.unstamped == 0
+        stamps = [f[-1] for f in got]
+        assert before - 0.01 <= stamps[0] <= stamps[1] <= now + 0.01  # on the loop's clock, in order
+        assert now - stamps[1] >= 0.04  # the time it arrived, not the time it was read

@@ -20,6 +20,7 @@ import yaml
 
 from estimatord.config import ConfigError, load_config
 from estimatord.io.bus import SO_RXQ_OVFL, ReceiveQueue, log_receive_queue, tune_receive_queue
+from estimatord.io.raw_rx import RawReader
 from estimatord.io.reconnect import _FRAME, ManagedBus
 from estimatord.logging_setup import get_logger
 
@@ -64,7 +65,7 @@ def _reader(sock: Any, got: list[int]) -> ManagedBus:
         log=get_logger("test"),
     )
     mb.bus = object()  # type: ignore[assignment]  # poll() reads the raw socket when a bus is open
-    mb._raw = sock
+    mb._raw_reader = RawReader(sock)
     return mb
 
 
@@ -93,7 +94,7 @@ def test_the_kernels_drop_count_is_added_up() -> None:
     sock.add(1, 9)
     mb.poll()
     assert mb.counters.rx_kernel_drops == 9
-    mb._raw_drops = 0  # a reconnect opens a new socket, which counts from 0 again
+    mb._raw_reader = RawReader(sock)  # a reconnect opens a new socket, which counts from 0 again
     sock.add(1, 4)
     mb.poll()
     assert mb.counters.rx_kernel_drops == 13 and mb.counters.rx_frames == 10
@@ -160,7 +161,7 @@ def test_a_frame_rejected_by_python_cans_filter_does_not_end_the_drain() -> None
     got: list[int] = []
     bus = _SoftwareFilteredBus([0x101, None, None, 0x102, None, 0x103])
     mb = _reader(None, got)
-    mb.bus, mb._raw, mb._fd = bus, None, bus.fileno()  # type: ignore[assignment]
+    mb.bus, mb._raw_reader, mb._fd = bus, None, bus.fileno()  # type: ignore[assignment]
     mb.poll()
     assert got == [0x101, 0x102, 0x103] and bus.script == []
     bus.queued.close()

@@ -17,7 +17,8 @@ import can
 import pytest
 
 from estimatord.clock import run_virtual
-from estimatord.io.reconnect import CAN_ERR_BUSOFF, CAN_ERR_FLAG, LinkState, ManagedBus, SysfsLink
+from estimatord.io.link import CAN_ERR_BUSOFF, CAN_ERR_FLAG, SysfsLink
+from estimatord.io.reconnect import LinkState, ManagedBus
 from estimatord.logging_setup import get_logger
 
 

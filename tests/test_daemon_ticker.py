@@ -185,3 +185,44 @@ def test_run_stops_on_false_and_passes_on_an_exception() -> None:
         assert tk.ticks == ticks  # cancelled: no more ticks
 
     run_virtual(main(), start=100.0)
+
+
+def _wakes(per_wake: int, catch_up: int, work_s: dict[int, float], n: int) -> list[list[tuple[int, int]]]:
+    """(index, lateness of the wake in µs) of each tick, grouped by wake, for ``n`` wakes of run_wakes at
+    10 ms; wake k spends ``work_s[k]`` of virtual time."""
+
+    async def main() -> list[list[tuple[int, int]]]:
+        loop = asyncio.get_running_loop()
+        assert isinstance(loop, VirtualClockLoop)
+        tk = Ticker(0.01, catch_up=catch_up)
+        tk.start()
+        out: list[list[tuple[int, int]]] = []
+
+        def on_wake(ticks: list[Tick]) -> bool:
+            assert len({t.woke for t in ticks}) == 1  # one wake-up serves them all
+            out.append([(t.index, round((t.woke - ticks[-1].deadline) * 1e6)) for t in ticks])
+            loop.spend(work_s.get(len(out) - 1, 0.0))
+            return len(out) < n
+
+        await tk.run_wakes(on_wake, per_wake)
+        assert tk.ticks == sum(len(w) for w in out)
+        return out
+
+    return run_virtual(main(), start=100.0)
+
+
+def test_a_wake_serves_its_group_at_the_groups_last_deadline() -> None:
+    wakes = _wakes(5, 0, {}, 4)
+    assert [[i for i, _ in w] for w in wakes] == [list(range(5 * k, 5 * k + 5)) for k in range(4)]
+    assert all(late == 0 for w in wakes for _, late in w)  # woken at the group's last deadline exactly
+
+
+def test_a_late_wake_catches_up_then_skips_the_oldest() -> None:
+    # Wake 1 (deadline 9, at 90 ms) works 23 ms: done before wake 2's deadline (14, 140 ms), a plain wake.
+    # Wake 2 works 81 ms: wake 3 comes at 221 ms; its group is 15-19, and 20, 21, 22 have passed too: five
+    # plus catch_up 1 are served, the two oldest (15, 16) skipped.
+    wakes = _wakes(5, 1, {1: 0.023, 2: 0.081}, 5)
+    assert [i for i, _ in wakes[2]] == [10, 11, 12, 13, 14]
+    assert [i for i, _ in wakes[3]] == [17, 18, 19, 20, 21, 22]
+    assert wakes[3][-1][1] == 1000  # late by 1 ms on deadline 22 (220 ms)
+    assert [i for i, _ in wakes[4]] == [23, 24, 25, 26, 27]  # back on a five-tick grid from there

@@ -58,7 +58,7 @@ class LiveRun:
     events: list[dict[str, Any]] = field(default_factory=list)
 
 
-def _live(cfg: Config, frames: list[can.Message], state: Path) -> LiveRun:
+def _live(cfg: Config, frames: list[can.Message], state: Path, per_wake: int) -> LiveRun:
     run = LiveRun()
     buf = io.StringIO()
     configure_logging("json", "debug", stream=buf)
@@ -77,10 +77,12 @@ def _live(cfg: Config, frames: list[can.Message], state: Path) -> LiveRun:
             bus_factory=open_bus,
             notifier=SystemdNotifier(env={}),
             install_signal_handlers=False,
+            ticks_per_wake=per_wake,
+            frame_clock="loop",  # the player's frames keep their send times, on the virtual clock
         )
         d = Daemon(cfg, opts, get_logger("estimatord.daemon"))
         listen = can.Bus(interface="virtual", channel=channel)
-        player = can.Bus(interface="virtual", channel=channel)
+        player = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
         dec = OutputDecoder(cfg)
         out_ids = {cfg.messages[f.message].frame_id for f in cfg.outputs.values()}
 
@@ -164,12 +166,12 @@ async def _listen_each_tick(
 
 async def _outage(d: Daemon, outage: list[bool]) -> None:
     """The interface goes away for OUTAGE_S; the traffic resumes once the daemon is back on it. It goes
-    just after a tick, when the daemon has read every frame sent so far (frames still queued in a socket
+    just after a wake, when the daemon has read every frame sent so far (frames still queued in a socket
     whose interface vanishes are lost to the daemon, while a recording made elsewhere would have them)."""
     loop = asyncio.get_running_loop()
-    t0, dt = d.ticker.started_at, d.ticker.period
-    next_tick = t0 + (math.floor((loop.time() - t0) / dt) + 1) * dt
-    await asyncio.sleep(next_tick + 0.2 * dt - loop.time())
+    t0, dt, k = d.ticker.started_at, d.ticker.period, d.per_wake
+    next_wake = t0 + ((math.floor((loop.time() - t0) / dt) // k + 1) * k + k - 1) * dt
+    await asyncio.sleep(next_wake + 0.2 * dt - loop.time())
     outage[0] = True
     d.bus.fault("interface lost (test)")
     await asyncio.sleep(OUTAGE_S)
@@ -182,7 +184,10 @@ def _quantum(cfg: Config, role: str, name: str) -> float:
     return float(msg.get_signal_by_name(cfg.outputs[role].signals[name]).scale)
 
 
-def test_replay_equals_the_daemons_broadcast_frame_by_frame(tmp_path: Path) -> None:
+@pytest.mark.parametrize("per_wake", [1, 5])
+def test_replay_equals_the_daemons_broadcast_frame_by_frame(tmp_path: Path, per_wake: int) -> None:
+    """Waking at every tick, and once per 5 ticks (the frames held until the tick of their receive time,
+    :mod:`estimatord.wakes`): the same frames."""
     # A restored mass trusted as saved (no widening): VALID by the band rule from the start, so the input
     # gap at 35 s shows HELD whatever the drive has taught the estimator by then.
     base = load_config(None)
@@ -191,7 +196,7 @@ def test_replay_equals_the_daemons_broadcast_frame_by_frame(tmp_path: Path) -> N
     state = tmp_path / "state.json"
     saved = LearnedState(2150.0, 20.0, cfg.fingerprint(), saved_at_unix=1.7e9, adapted_s=100.0)
     save_state(state, saved)
-    live = _live(cfg, frames, state)
+    live = _live(cfg, frames, state, per_wake)
 
     pipe = TickPipeline(cfg)
     pipe.restore(saved.mass_kg, saved.mass_std_kg, saved.adapted_s)

@@ -65,7 +65,19 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--duration", type=float, default=None, help="stop after this many seconds of estimator time"
     )
+    p.add_argument(
+        "--ticks-per-wake", type=_positive_int, default=None,
+        help="estimator ticks served per wake of the control loop (default: one output slot, at most 50 ms,"
+        " where frames carry the kernel's receive time; README 'Tick timing')",
+    )
     p.set_defaults(func=run)
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
 
 
 def run(args: argparse.Namespace) -> int:
@@ -75,7 +87,12 @@ def run(args: argparse.Namespace) -> int:
     import_can_without_mf4()
     from estimatord.daemon_options import DaemonOptions
 
-    opts = DaemonOptions(state_file=args.state_file, time_scale=args.time_scale, duration_s=args.duration)
+    opts = DaemonOptions(
+        state_file=args.state_file,
+        time_scale=args.time_scale,
+        duration_s=args.duration,
+        ticks_per_wake=args.ticks_per_wake,
+    )
     return main_run(
         args.config,
         opts,

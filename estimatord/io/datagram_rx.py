@@ -8,7 +8,8 @@ daemon). :class:`DatagramReader` reads python-can's own socket without waiting (
 is empty and hands each frame's fields on; the bus's filters are applied with python-can's rule (an
 ``extended`` key must match; ``(can_id ^ id) & can_mask == 0``), decided once per identifier. As through
 python-can, CAN FD frames on a classic bus are skipped, and the frame's time is the caller's (one clock
-reading per tick, as on socketcan).
+reading per wake, as on socketcan) or, when asked for, the kernel's receive time (``SO_TIMESTAMPNS``, which
+python-can switches on for this socket; :mod:`.frame_hold`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ from collections.abc import Callable, Mapping, Sequence
 from typing import Any, Final
 
 import can
+
+from estimatord.io.frame_hold import TIMESTAMP_ANCILLARY_BYTES, kernel_stamp
 
 #: Identifiers whose filter verdict is remembered (a bus has a few hundred; 29-bit ones could be more).
 _VERDICTS_MAX: Final = 8192
@@ -61,6 +64,7 @@ class DatagramReader:
         self._fd = fd
         self._verdicts: dict[tuple[int, bool], bool] = {}
         self.malformed = 0  # datagrams that are not a python-can frame (counted, skipped)
+        self.unstamped = 0  # frames without a receive time when one was asked for
 
     def _passes(self, can_id: int, extended: bool) -> bool:
         key = (can_id, extended)
@@ -77,17 +81,19 @@ class DatagramReader:
         sink: FrameSink | None,
         other: OtherSink,
         failed: Callable[[Exception], object],
+        offset: float | None = None,
         limit: int = 4096,
     ) -> int:
-        """Every queued frame that passes the filters: ``sink(can_id, extended, remote, payload, now)``, or
-        ``other(can_id, extended, remote, error, payload)`` for an error frame (or every frame, without a
-        ``sink``). An exception from ``sink`` goes to ``failed`` and the reading goes on; an OSError from
-        the socket propagates. Returns the number of frames given to ``sink``."""
-        recv, unpack, passes = self._sock.recv, self._unpack, self._passes
+        """Every queued frame that passes the filters: ``sink(can_id, extended, remote, payload, t)``, with
+        ``t`` = ``now`` or, given the realtime-to-loop ``offset``, the frame's receive time on the loop's
+        clock; or ``other(can_id, extended, remote, error, payload)`` for an error frame (or every frame,
+        without a ``sink``). An exception from ``sink`` goes to ``failed`` and the reading goes on; an
+        OSError from the socket propagates. Returns the number of frames given to ``sink``."""
+        unpack, passes = self._unpack, self._passes
         given = 0
         for _ in range(limit):
             try:
-                datagram = recv(4096, socket.MSG_DONTWAIT)
+                datagram, t = self._receive(now, offset)
             except BlockingIOError:
                 break
             try:
@@ -105,7 +111,19 @@ class DatagramReader:
                 continue
             given += 1
             try:
-                sink(can_id, extended, remote, payload, now)
+                sink(can_id, extended, remote, payload, t)
             except Exception as exc:  # the decoder must not raise; if it does, the reading goes on
                 failed(exc)
         return given
+
+    def _receive(self, now: float, offset: float | None) -> tuple[bytes, float]:
+        """One datagram and its time: ``now``, or its kernel receive time moved by ``offset``."""
+        if offset is None:
+            return self._sock.recv(4096, socket.MSG_DONTWAIT), now
+        room = TIMESTAMP_ANCILLARY_BYTES
+        datagram, anc, _flags, _addr = self._sock.recvmsg(4096, room, socket.MSG_DONTWAIT)
+        stamp = kernel_stamp(anc, offset)
+        if stamp is None:
+            self.unstamped += 1
+            return datagram, now
+        return datagram, stamp

@@ -35,23 +35,18 @@ from typing import Any
 
 import can
 
-from estimatord.io.bus import SO_RXQ_OVFL
 from estimatord.io.datagram_rx import DatagramReader, datagram_socket
-from estimatord.io.link import ANCILLARY_BYTES as _ANCILLARY_BYTES
+from estimatord.io.frame_hold import HeldFrames, realtime_offset
 from estimatord.io.link import (
     CAN_EFF_FLAG,
-    CAN_EFF_MASK,
     CAN_ERR_BUSOFF,
-    CAN_ERR_FLAG,
-    CAN_RTR_FLAG,
-    CAN_SFF_MASK,
     BusCounters,
     SysfsLink,
 )
-from estimatord.io.link import DROPS as _DROPS
 from estimatord.io.link import FRAME as _FRAME
 from estimatord.io.link import LINK_ERRNOS as _LINK_ERRNOS
 from estimatord.io.link import errno_of as _errno_of
+from estimatord.io.raw_rx import RawReader
 
 
 class LinkState(enum.Enum):
@@ -70,7 +65,7 @@ class ManagedBus:
         *,
         channel: str,
         interface: str,
-        on_message: Callable[[can.Message, float], None],
+        on_message: Callable[[can.Message, float], object],
         log: Any,
         on_frame: Callable[[int, bool, bool, bytes, float], object] | None = None,
         on_state: Callable[[LinkState, str], None] | None = None,
@@ -79,6 +74,7 @@ class ManagedBus:
         backoff_min_s: float = 0.1,
         backoff_max_s: float = 2.0,
         sysfs_root: Path = Path("/sys/class/net"),
+        frame_clock: str = "realtime",
     ) -> None:
         self._open_bus = open_bus
         self.channel = channel
@@ -88,6 +84,13 @@ class ManagedBus:
         #: (socketcan, udp_multicast): no can.Message on the hot path. None: they build one for on_message.
         self._on_frame = on_frame
         self._datagrams: DatagramReader | None = None
+        if frame_clock not in ("realtime", "loop"):
+            raise ValueError(f"frame_clock must be 'realtime' or 'loop', not {frame_clock!r}")
+        #: The clock of a frame's own receive time: the kernel's CLOCK_REALTIME, or (tests on the virtual
+        #: clock, whose in-process bus keeps the sender's stamp) the loop's already.
+        self._frame_clock = frame_clock
+        #: Frames read by ``poll(hold=True)``, each with its receive time, until :meth:`release`.
+        self.held = HeldFrames()
         self._on_state = on_state
         self._on_up = on_up
         self._log = log
@@ -102,8 +105,8 @@ class ManagedBus:
         self._fault_event = asyncio.Event()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._ifindex: int | None = None
-        self._raw: socket.socket | None = None
-        self._raw_drops = 0  # the open socket's kernel drop count as last seen
+        self._raw: socket.socket | None = None  # the classic socketcan socket (send and receive)
+        self._raw_reader: RawReader | None = None
         self._fd = -1  # the open bus's file descriptor, -1 if it has none
         self._stopped = False
         self.up_event = asyncio.Event()
@@ -203,8 +206,8 @@ class ManagedBus:
             and bus.protocol != can.CanProtocol.CAN_FD
         ):
             raw.setblocking(False)
+            self._raw_reader = RawReader(raw)
             self._raw = raw
-            self._raw_drops = 0
         udp = datagram_socket(bus)
         if udp is not None and bus.protocol != can.CanProtocol.CAN_FD:
             self._datagrams = DatagramReader(udp, bus.filters, fd=False)
@@ -212,6 +215,7 @@ class ManagedBus:
 
     def _close(self) -> None:
         self._raw = None
+        self._raw_reader = None
         self._datagrams = None
         if self.bus is not None:
             with contextlib.suppress(Exception):
@@ -234,27 +238,52 @@ class ManagedBus:
             self._fault = reason
             self._fault_event.set()
 
-    def poll(self) -> None:
-        """Receive what is queued since the last call (the owner calls this once per tick). Every frame of
-        the batch is stamped with one clock reading taken now."""
+    def poll(self, hold: bool = False) -> None:
+        """Receive what is queued since the last call (the owner calls this once per wake). Every frame is
+        stamped with one clock reading taken now or, with ``hold``, kept in :attr:`held` with its own
+        receive time until the owner releases it (:mod:`estimatord.io.frame_hold`)."""
         if self.bus is None:
             return
-        if self._raw is not None:
-            self._drain_raw()
+        if self._raw_reader is not None:
+            self._drain_raw(self._raw_reader, hold)
         elif self._datagrams is not None:
-            self._drain_datagrams(self._datagrams)
+            self._drain_datagrams(self._datagrams, hold)
         else:
-            self._drain()
+            self._drain(hold)
+
+    def release(self, until: float | None, now: float) -> int:
+        """Decode the held frames received at or before ``until`` (all: None), stamped ``now``."""
+        return self.held.release(until, now, self._decode_exception)
+
+    def _sink(self, hold: bool, now: float) -> tuple[Any, float | None]:
+        """The frame sink of one drain and the realtime-to-loop offset of its stamps (None: unstamped)."""
+        if not hold or self._on_frame is None:
+            return self._on_frame, None
+        deliver, held = self._on_frame, self.held
+
+        def keep(can_id: int, extended: bool, remote: bool, payload: bytes, at: float) -> None:
+            held.add(at, deliver, (can_id, extended, remote, payload))
+
+        return keep, (realtime_offset(now) if self._frame_clock == "realtime" else 0.0)
+
+    def _other(self, now: float) -> Callable[[int, bool, bool, bool, bytes], None]:
+        """Error frames (or every frame, without ``on_frame``) as a Message, at once."""
+
+        def other(can_id: int, extended: bool, remote: bool, error: bool, payload: bytes) -> None:
+            self._deliver(_message(can_id, extended, remote, error, payload, self.channel, now), now)
+
+        return other
 
     def _now(self) -> float:
         """The event loop's clock (the daemon's one time source; virtual in the logic tests)."""
         return self._loop.time() if self._loop is not None else time.monotonic()
 
-    def _drain(self, limit: int = 4096) -> None:
+    def _drain(self, hold: bool, limit: int = 4096) -> None:
         bus = self.bus
         if bus is None:
             return
         now = self._now()
+        offset = (realtime_offset(now) if self._frame_clock == "realtime" else 0.0) if hold else None
         try:
             for _ in range(limit):
                 msg = bus.recv(0)
@@ -264,69 +293,26 @@ class ManagedBus:
                     if self._fd < 0 or not select.select([self._fd], [], [], 0)[0]:
                         return
                     continue
-                self._deliver(msg, now)
+                if offset is None or msg.is_error_frame:
+                    self._deliver(msg, now)
+                else:  # python-can's timestamp is the kernel's (or the in-process bus's sender's)
+                    self.counters.rx_frames += 1
+                    self.held.add(float(msg.timestamp) - offset, self._on_message, (msg,))
         except (can.CanError, OSError, ValueError) as exc:
             self._on_rx_error(exc)
 
-    def _drain_raw(self, limit: int = 4096) -> None:
-        sock = self._raw
-        if sock is None:
-            return
-        channel = self.channel
-        # One clock read per wake-up, not per frame (a system call each inside user-mode Linux): every frame
-        # of the batch had arrived by then. Received frames carry this loop time as their timestamp.
+    def _drain_raw(self, reader: RawReader, hold: bool) -> None:
+        """socketcan read in bulk (:mod:`estimatord.io.raw_rx`), like :meth:`_drain_datagrams`."""
         now = self._now()
-        sink = self._on_frame
-        ancillary: list[tuple[int, int, bytes]] = []
+        sink, offset = self._sink(hold, now)
+        seen = reader.kernel_drops
         try:
-            for _ in range(limit):
-                try:
-                    data, anc, _flags, _addr = sock.recvmsg(16, _ANCILLARY_BYTES)
-                except BlockingIOError:
-                    break
-                if anc:
-                    # The socket's drops so far when this frame was queued (present once there are any):
-                    # the batch's last frame carries the latest.
-                    ancillary = anc
-                if len(data) != 16:
-                    continue  # CAN FD frame on a classic socket cannot happen; ignore anything else
-                ident, dlc, payload = _FRAME.unpack(data)
-                wide = ident & (CAN_EFF_FLAG | CAN_ERR_FLAG)  # error frames carry their class in 29 bits
-                if sink is not None and not ident & CAN_ERR_FLAG:
-                    self.counters.rx_frames += 1
-                    try:
-                        sink(
-                            ident & (CAN_EFF_MASK if wide else CAN_SFF_MASK),
-                            bool(ident & CAN_EFF_FLAG),
-                            bool(ident & CAN_RTR_FLAG),
-                            payload[: min(dlc, 8)],
-                            now,
-                        )
-                    except Exception as exc:  # the decoder must not raise; if it does, the loop must not stop
-                        self._decode_exception(exc)
-                    continue
-                msg = can.Message(
-                    timestamp=now,
-                    arbitration_id=ident & (CAN_EFF_MASK if wide else CAN_SFF_MASK),
-                    is_extended_id=bool(ident & CAN_EFF_FLAG),
-                    is_remote_frame=bool(ident & CAN_RTR_FLAG),
-                    is_error_frame=bool(ident & CAN_ERR_FLAG),
-                    dlc=dlc,
-                    data=payload[: min(dlc, 8)],
-                    channel=channel,
-                    check=False,
-                )
-                self._deliver(msg, now)
+            given = reader.drain(now, sink, self._other(now), self._decode_exception, offset)
+            self.counters.rx_frames += given
         except OSError as exc:
             self._on_rx_error(exc)
-        self._count_drops(ancillary)
-
-    def _count_drops(self, ancillary: list[tuple[int, int, bytes]]) -> None:
-        for level, kind, payload in ancillary:
-            if level == socket.SOL_SOCKET and kind == SO_RXQ_OVFL and len(payload) >= _DROPS.size:
-                (seen,) = _DROPS.unpack_from(payload)
-                self.counters.rx_kernel_drops += (seen - self._raw_drops) & 0xFFFFFFFF
-                self._raw_drops = seen
+        self.counters.rx_kernel_drops += (reader.kernel_drops - seen) & 0xFFFFFFFF
+        self.held.unstamped = reader.unstamped
 
     def _deliver(self, msg: can.Message, now: float | None = None) -> None:
         if msg.is_error_frame:
@@ -348,20 +334,20 @@ class ManagedBus:
         if self.counters.extra["decode_exceptions"] == 1:
             self._log.error("decode_exception", error=repr(exc), note="logged once")
 
-    def _drain_datagrams(self, reader: DatagramReader) -> None:
+    def _drain_datagrams(self, reader: DatagramReader, hold: bool) -> None:
         """udp_multicast read in bulk (:mod:`estimatord.io.datagram_rx`); the batch stamped with one clock
-        reading. Error frames, or frames without ``on_frame``, go through ``on_message`` as a Message."""
+        reading, or held with each frame's receive time. Error frames, or frames without ``on_frame``, go
+        through ``on_message`` as a Message."""
         now, malformed = self._now(), reader.malformed
-
-        def other(can_id: int, extended: bool, remote: bool, error: bool, payload: bytes) -> None:
-            self._deliver(_message(can_id, extended, remote, error, payload, self.channel, now), now)
-
+        sink, offset = self._sink(hold, now)
         try:
-            self.counters.rx_frames += reader.drain(now, self._on_frame, other, self._decode_exception)
+            given = reader.drain(now, sink, self._other(now), self._decode_exception, offset)
+            self.counters.rx_frames += given
         except OSError as exc:
             self._on_rx_error(exc)
         if reader.malformed != malformed:
             self.counters.extra["rx_malformed"] = reader.malformed
+        self.held.unstamped = reader.unstamped
 
     def _on_rx_error(self, exc: BaseException) -> None:
         code = _errno_of(exc)

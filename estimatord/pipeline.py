@@ -35,10 +35,10 @@ RESTORE_CONFIRM_S: Final = 20.0
 #: Below this speed the vehicle counts as standing (a door opening then may change the payload).
 STANDSTILL_MPS: Final = 0.5
 
-#: How the live daemon stamps a received frame: "tick", the time of the tick that drains it (ManagedBus.poll
-#: reads the bus once per tick and stamps the batch with one clock reading; "arrival" would be a receiver
-#: that stamps every frame as it comes). The log replay uses the same, so that its result is what the
-#: daemon would send.
+#: How the live daemon stamps a received frame: "tick", the time of the first tick at or after the frame's
+#: receive time (the daemon reads the bus once per wake and releases each frame before its tick,
+#: estimatord.wakes; "arrival" would be a receiver that stamps every frame as it comes). The log replay uses
+#: the same, so that its result is what the daemon would send.
 LIVE_FRAME_STAMP: Final = "tick"
 
 

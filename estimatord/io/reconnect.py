@@ -2,16 +2,16 @@
 
 :class:`ManagedBus` owns one python-can bus at a time. It
 
-- receives only when its owner calls :meth:`ManagedBus.poll`, once per control tick: it is then the one
-  reader of the bus (no ``loop.add_reader``, no ``can.Notifier`` thread), drains what the kernel (or
-  python-can's in-process ``virtual`` bus) has queued since the last tick, and stamps the whole batch with
-  one reading of the event loop's clock (``pipeline.LIVE_FRAME_STAMP``). On classic socketcan it reads
-  ``struct can_frame`` straight from python-can's own socket (its kernel filters are set on it): python-can's
-  ``recv`` costs a ``select`` and a ``recvmsg`` with ancillary data per frame; on ``udp_multicast`` (the
-  native bench) python-can's datagrams likewise (:mod:`estimatord.io.datagram_rx`). With ``on_frame`` those
-  readers hand over each frame's fields, not a ``can.Message``. The estimator only looks at
-  its inputs at its ticks, so the values are the same as with a reader per frame; arrival stamps are late
-  by at most one tick (against message timeouts of several cycles), and the loop wakes at the tick rate;
+- receives only when its owner calls :meth:`ManagedBus.poll`, once per wake of the control loop: it is then
+  the one reader of the bus (no ``loop.add_reader``, no ``can.Notifier`` thread), drains what the kernel
+  (or python-can's in-process ``virtual`` bus) has queued since the last wake, and either stamps the whole
+  batch with one reading of the event loop's clock, or (``hold``) keeps each frame with its own receive
+  time until the owner releases it for its tick (:mod:`estimatord.io.frame_hold`,
+  ``pipeline.LIVE_FRAME_STAMP``). On classic socketcan it reads ``struct can_frame`` straight from
+  python-can's own socket (:mod:`estimatord.io.raw_rx`); on ``udp_multicast`` (the native bench)
+  python-can's datagrams likewise (:mod:`estimatord.io.datagram_rx`). With ``on_frame`` those readers hand
+  over each frame's fields, not a ``can.Message``. The estimator only looks at its inputs at its ticks, so
+  the values are the same as with a reader per frame;
 - sends with ``timeout=0``: a full transmit queue (no other node acknowledging, bus-off) drops the frame and
   counts it, it never blocks the control loop;
 - watches the link: on socketcan ``/sys/class/net/<channel>`` (gone, administratively down, carrier lost as on

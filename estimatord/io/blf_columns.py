@@ -17,7 +17,6 @@ reader, which names the position of any damage.
 from __future__ import annotations
 
 import struct
-import zlib
 from pathlib import Path
 from typing import Final
 
@@ -25,6 +24,7 @@ import numpy as np
 from numba import njit
 
 from estimatord.io.frame_columns import CLASSIC_PAYLOAD, FrameColumns, empty_columns, read_whole
+from estimatord.io.inflate import INFLATE_ERRORS, inflate_prefix
 
 _BASE: Final = struct.Struct("<4sHHLL")  # python-can's OBJ_HEADER_BASE_STRUCT
 _CONTAINER: Final = struct.Struct("<H6xL4x")  # LOG_CONTAINER_STRUCT
@@ -50,7 +50,7 @@ def _inflate(raw: bytes | bytearray, offset: int) -> tuple[bytes, np.ndarray, np
         method, _ = _CONTAINER.unpack_from(body)
         data = body[_CONTAINER.size :]
         if method == 2:
-            data = zlib.decompressobj().decompress(data)
+            data = inflate_prefix(data)
         elif method != 0:
             return None
         parts.append(data)
@@ -129,7 +129,9 @@ def read_blf_columns(path: Path) -> FrameColumns | None:
         if declared and declared != len(raw):
             return None
         inflated = _inflate(raw, offset)
-    except (OSError, zlib.error, struct.error, BLFParseError, ValueError):
+    except (OSError, struct.error, BLFParseError, ValueError):
+        return None
+    except INFLATE_ERRORS:
         return None
     if inflated is None:
         return None

@@ -22,12 +22,12 @@ implausible; the caller leaves the file to the frame reader, which names the dam
 from __future__ import annotations
 
 import struct
-import zlib
 from dataclasses import dataclass
 from typing import Final
 
 import numpy as np
 
+from estimatord.io.inflate import INFLATE_ERRORS, inflate
 from estimatord.io.mf4_blocks import Blocks, Layout, RawUnreadable, block_chain, find_group, start_time_s
 from estimatord.io.mf4_raw import _first_damage
 
@@ -69,8 +69,8 @@ def _block_rows(blocks: Blocks, kind: bytes, addr: int, size: int) -> np.ndarray
         raise RawUnreadable(f"the ##DZ block at byte {addr}: {original!r} data, compression {zip_type}")
     start = data + _DZ.size
     try:
-        inflated = zlib.decompress(blocks.buf[start : start + zipped], bufsize=original_size)
-    except zlib.error as exc:
+        inflated = inflate(memoryview(blocks.buf)[start : start + zipped], original_size)
+    except INFLATE_ERRORS as exc:
         raise RawUnreadable(f"the ##DZ block at byte {addr} does not inflate: {exc}") from exc
     if len(inflated) != original_size or original_size % size:
         raise RawUnreadable(f"the ##DZ block at byte {addr} does not hold whole records")

@@ -23,7 +23,7 @@ from typing import Final
 import numpy as np
 from numba import njit
 
-from estimatord.io.frame_columns import CLASSIC_PAYLOAD, FrameColumns, empty_columns, read_whole
+from estimatord.io.frame_columns import CLASSIC_PAYLOAD, FrameColumns, read_whole, unfilled_columns
 from estimatord.io.inflate import INFLATE_ERRORS, inflate_prefix
 
 _BASE: Final = struct.Struct("<4sHHLL")  # python-can's OBJ_HEADER_BASE_STRUCT
@@ -112,6 +112,7 @@ def _walk(buf: np.ndarray, start: float, t_s: np.ndarray, ids: np.ndarray, exten
         length[k] = nb
         for j in range(nb):
             data[k, j] = buf[m + 8 + j]
+        data[k, nb:] = 0  # the rows are not zeroed beforehand (frame_columns.unfilled_columns)
         obj_end[k] = next_pos
         k += 1
         pos = next_pos
@@ -138,7 +139,7 @@ def read_blf_columns(path: Path) -> FrameColumns | None:
     stream, ends, file_ends = inflated
     buf = np.frombuffer(stream, dtype=np.uint8)
     n_max = len(stream) // 32 + 1  # the smallest CAN object is 48 bytes
-    cols = empty_columns(n_max, "blf", CLASSIC_PAYLOAD)  # CAN_MESSAGE(2) objects carry 8 bytes
+    cols = unfilled_columns(n_max, "blf", CLASSIC_PAYLOAD)  # CAN_MESSAGE(2) objects carry 8 bytes
     obj_end = np.empty(n_max, dtype=np.int64)
     k = _walk(buf, start, cols.t_s, cols.can_id, cols.is_extended, cols.is_remote, cols.length, cols.data,
               obj_end)
@@ -146,6 +147,7 @@ def read_blf_columns(path: Path) -> FrameColumns | None:
         return None
     for name in ("t_s", "can_id", "is_extended", "is_error", "is_remote", "length", "data"):
         setattr(cols, name, getattr(cols, name)[:k])
+    cols.is_error[:] = False  # CAN_MESSAGE(2) objects only (_walk)
     # A frame is yielded once the container holding its end is read: the reader is at that container's end.
     ends_at = obj_end[:k]
     cols.position_of = lambda frame: f"byte {int(file_ends[np.searchsorted(ends, ends_at[frame])])}"

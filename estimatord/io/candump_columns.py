@@ -23,7 +23,13 @@ from typing import Final
 import numpy as np
 from numba import njit
 
-from estimatord.io.frame_columns import CLASSIC_PAYLOAD, MAX_PAYLOAD, FrameColumns, empty_columns, read_whole
+from estimatord.io.frame_columns import (
+    CLASSIC_PAYLOAD,
+    MAX_PAYLOAD,
+    FrameColumns,
+    read_whole,
+    unfilled_columns,
+)
 
 # python-can's can/io/canutils.py (CAN_ERR_FLAG, CAN_ERR_BUSERROR): an error frame in candump's ID field.
 _CAN_ERR_FLAG: Final = 0x20000000
@@ -128,6 +134,7 @@ def _frame(buf: np.ndarray, i: int, end: int, k: int, ids: np.ndarray, flags: np
             if hi < 0 or lo < 0:
                 return _BAD
             data[k, j] = hi * 16 + lo
+    data[k, n:] = 0  # the rows are not zeroed beforehand (frame_columns.unfilled_columns)
     if can_id & 0x20000000 and can_id & 0x80:
         f = 2 | 1  # python-can's error-frame Message: extended by default, ID 0
         can_id = 0
@@ -219,15 +226,16 @@ def read_candump_columns(path: Path, gz: bool) -> FrameColumns | None:
     except (OSError, EOFError, zlib.error):
         return None  # the frame reader says where and why
     buf = np.frombuffer(raw, dtype=np.uint8)
-    # At most one frame per _SHORTEST_LINE bytes. Arrays of n_max rows are allocated, not filled: only the
-    # rows written cost memory. The CAN FD pass counts the lines instead (64-byte rows are worth sizing).
+    # At most one frame per _SHORTEST_LINE bytes. Arrays of n_max rows are allocated, not filled
+    # (unfilled_columns): only the rows written cost memory. The CAN FD pass counts the lines instead
+    # (64-byte rows are worth sizing).
     n_max = len(raw) // _SHORTEST_LINE + 1
     skip_frame = np.empty(n_max, dtype=np.int64)
     skip_lines = np.empty(n_max, dtype=np.int64)
     for width in (CLASSIC_PAYLOAD, MAX_PAYLOAD):  # classic CAN first; again wider at a CAN FD payload
         if width > CLASSIC_PAYLOAD:
             n_max = raw.count(b"\n")  # (bytes.count: no temporary array)
-        cols = empty_columns(n_max, "candump", width)
+        cols = unfilled_columns(n_max, "candump", width)
         flags = np.empty(n_max, dtype=np.uint8)
         n, bad_line, skips, wide = _parse(buf, _POW10, cols.t_s, cols.can_id, flags, cols.length, cols.data,
                                           skip_frame, skip_lines)

@@ -97,6 +97,23 @@ def empty_columns(n: int, fmt: str = "", width: int = MAX_PAYLOAD) -> FrameColum
     )
 
 
+def unfilled_columns(n: int, fmt: str, width: int) -> FrameColumns:
+    """Columns for at most ``n`` frames, not zeroed (a reader that writes every field of each row it keeps,
+    payload bytes past the length included, and truncates to those rows). ``np.empty``, not ``np.zeros``:
+    from the heap (fleet/allocator.py) a zeroed block is cleared whole, every page of it touched, while
+    only the rows written of an empty one are."""
+    return FrameColumns(
+        t_s=np.empty(n),
+        can_id=np.empty(n, dtype=np.uint32),
+        is_extended=np.empty(n, dtype=bool),
+        is_error=np.empty(n, dtype=bool),
+        is_remote=np.empty(n, dtype=bool),
+        length=np.empty(n, dtype=np.int16),
+        data=np.empty((n, width), dtype=np.uint8),
+        format=fmt,
+    )
+
+
 def columns_from_reader(path: str | Path, jump_s: float) -> FrameColumns:
     """Every frame the strict frame reader yields, as columns (the reference reader, any format).
 

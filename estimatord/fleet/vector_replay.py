@@ -208,8 +208,10 @@ def replay_log_columns(
     skipped lines; the counters per message, those not zero, with the absences still open at the end counted
     as the frame path's verdict counts them, message_diagnostics.judge_decoder). Raises as
     :func:`estimatord.io.frame_columns.read_columns` does."""
+    from estimatord.fleet.allocator import keep_freed_memory
     from estimatord.io.frame_columns import read_columns
 
+    keep_freed_memory()  # each stage reuses the memory the one before freed (fleet/allocator.py)
     reason = unsupported(pipe.config)
     if reason is not None:
         raise ValueError(f"--engine vector cannot replay this configuration: {reason}; use --engine frame")

@@ -39,7 +39,9 @@ def _dirty(n: int, fmt: str, width: int) -> FrameColumns:
 
 
 @pytest.mark.parametrize("suffix", ["log", "blf"])
-def test_unfilled_rows_are_written_whole(suffix: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_unfilled_rows_are_written_whole(
+    suffix: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     log = tmp_path / f"mixed.{suffix}"
     write_log(log, _frames())
     module = candump_columns if suffix == "log" else blf_columns

@@ -18,7 +18,12 @@ figure is what each further file costs a worker of a fleet run (``replay --jobs`
 replay file after file), without the once-per-process costs (imports, loading the jitted code from its
 cache, the first allocations), which the "process CPU" column keeps (imports, the warm-up file and the hour).
 The vector engine's runs are repeated (``--repeat``, fresh processes) and the run of median replay CPU is
-shown; the frame engine (about a minute an hour) runs once.
+shown; the frame engine (about a minute an hour) runs once. A vector run then replays the hour a second
+time in the same process ("again"): a worker's further file, whose arrays reuse the memory the first one
+freed (estimatord/fleet/allocator.py) instead of first touches of fresh pages.
+
+``--tree DIR`` (repeatable) runs the replays in other checkouts of estimatord too (their code, this script's
+logs and interpreter), row by row beside this one's: before/after figures measured side by side in one run.
 """
 
 from __future__ import annotations
@@ -83,9 +88,10 @@ def _warm_logs(work: Path, formats: list[str]) -> list[Path]:
     return out
 
 
-def _one_run(log: str, engine: str, warm: str) -> dict[str, float]:
-    """In a fresh process: replay ``warm`` then ``log`` with ``engine``; the CPU of ``log``'s replay, the
-    process's CPU and peak memory."""
+def _one_run(log: str, engine: str, warm: str, tree: Path = ROOT) -> dict[str, float]:
+    """In a fresh process in ``tree``: replay ``warm`` then ``log`` with ``engine`` (and, for the vector
+    engine, ``log`` again); the CPU of ``log``'s replays, the process's CPU and peak memory."""
+    again = engine == "vector"
     code = (
         "import json, resource, sys, time\n"
         "from estimatord.replay_logs import replay_file\n"
@@ -98,10 +104,36 @@ def _one_run(log: str, engine: str, warm: str) -> dict[str, float]:
         "print(json.dumps({'cpu_s': cpu, 'duration_s': r.summary['duration_s'], 'error': r.error,\n"
         "  'user_s': ru.ru_utime - r0.ru_utime, 'sys_s': ru.ru_stime - r0.ru_stime,\n"
         "  'process_cpu_s': ru.ru_utime + ru.ru_stime, 'peak_rss_mb': ru.ru_maxrss / 1024}))\n"
+        f"if {again!r}:\n"
+        f"  replay_file(0, {log!r}, None, None, None, engine={engine!r})\n"
+        "  r2 = resource.getrusage(resource.RUSAGE_SELF)\n"
+        "  print(json.dumps({'again_user_s': r2.ru_utime - ru.ru_utime,\n"
+        "    'again_sys_s': r2.ru_stime - ru.ru_stime, 'again_peak_rss_mb': r2.ru_maxrss / 1024}))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT, capture_output=True, text=True)
-    result: dict[str, float] = json.loads(out.stdout.strip().splitlines()[-1])
+    out = subprocess.run([sys.executable, "-c", code], check=True, cwd=tree, capture_output=True, text=True)
+    result: dict[str, float] = {}
+    for line in out.stdout.strip().splitlines():
+        if line.startswith("{"):
+            result.update(json.loads(line))
     return result
+
+
+def _print_table(rows: list[dict[str, object]]) -> None:
+    print("\n| tree | format | engine | driving (h) | replay CPU (s) | h driving / CPU s | of it user / "
+          "system (s) | again: h driving / CPU s | again: user / system (s) | process CPU (s) "
+          "| peak RSS (MB) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in rows:
+        h, cpu = float(r["hours"]), float(r["cpu_s"])  # type: ignore[arg-type]
+        note = f" (error: {r['error']})" if r["error"] else ""
+        if "again_user_s" in r:
+            a_user, a_sys = float(r["again_user_s"]), float(r["again_sys_s"])  # type: ignore[arg-type]
+            again = f"{h / (a_user + a_sys):.3f} | {a_user:.2f} / {a_sys:.2f}"
+        else:
+            again = "- | -"
+        print(f"| {r['tree']} | {r['fmt']} | {r['engine']} | {h:.3f} | {cpu:.2f} | {h / cpu:.3f} | "
+              f"{r['user_s']:.2f} / {r['sys_s']:.2f} | {again} | {r['process_cpu_s']:.2f} | "
+              f"{r['peak_rss_mb']:.0f} |{note}")
 
 
 def main() -> int:
@@ -109,35 +141,30 @@ def main() -> int:
     ap.add_argument("--work", type=Path, default=Path("/tmp/estimatord-bench-fleet"))
     ap.add_argument("--formats", default="log,blf,mf4")
     ap.add_argument("--repeat", type=int, default=3, help="runs of the vector engine (median shown)")
+    ap.add_argument("--tree", type=Path, action="append", default=[], help="another checkout to run beside")
+    ap.add_argument("--engines", default="vector,frame")
     args = ap.parse_args()
     args.work.mkdir(parents=True, exist_ok=True)
     formats = args.formats.split(",")
+    trees = [*(t.resolve() for t in args.tree), ROOT]
     t0 = time.perf_counter()
     logs = _hour_logs(args.work, formats)
     print(f"logs ready in {time.perf_counter() - t0:.0f} s: " + ", ".join(str(p) for p in logs.values()))
     warm_logs = dict(zip(formats, _warm_logs(args.work, formats), strict=True))
-    for warm in warm_logs.values():  # every reader's and the kernel's numba caches
-        _one_run(str(warm), "vector", str(warm))
-    rows = []
+    for tree in trees:
+        for warm in warm_logs.values():  # every reader's and the kernel's numba caches
+            _one_run(str(warm), "vector", str(warm), tree)
+    rows: list[dict[str, object]] = []
     for fmt, path in logs.items():
-        for engine in ("vector", "frame"):
-            runs = [_one_run(str(path), engine, str(warm_logs[fmt]))
-                    for _ in range(args.repeat if engine == "vector" else 1)]
-            r = sorted(runs, key=lambda run: run["cpu_s"])[len(runs) // 2]
-            hours = r["duration_s"] / 3600.0
-            rows.append((fmt, engine, hours, r["cpu_s"], hours / r["cpu_s"], r["user_s"], r["sys_s"],
-                         r["process_cpu_s"], r["peak_rss_mb"], r["error"]))
-            print(f"  {fmt} {engine}: {r['cpu_s']:.2f} CPU s", file=sys.stderr)
-    print("\n| format | engine | driving (h) | replay CPU (s) | h driving / CPU s | CPU s / h | of it user / "
-          "system (s) | process CPU (s) | peak RSS (MB) |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for fmt, engine, hours, cpu, rate, user, system, pcpu, rss, err in rows:
-        note = f" (error: {err})" if err else ""
-        print(f"| {fmt} | {engine} | {hours:.3f} | {cpu:.2f} | {rate:.3f} | {cpu / hours:.2f} | {user:.2f} / "
-              f"{system:.2f} | {pcpu:.2f} | {rss:.0f} |{note}")
-    by = {(f, e): c for f, e, _h, c, *_ in rows}
-    for fmt in logs:
-        print(f"{fmt}: vector/frame CPU ratio {by[(fmt, 'vector')] / by[(fmt, 'frame')]:.3f}")
+        for engine in args.engines.split(","):
+            for tree in trees:
+                runs = [_one_run(str(path), engine, str(warm_logs[fmt]), tree)
+                        for _ in range(args.repeat if engine == "vector" else 1)]
+                r = sorted(runs, key=lambda run: run["cpu_s"])[len(runs) // 2]
+                rows.append({"tree": tree.name, "fmt": fmt, "engine": engine,
+                             "hours": r["duration_s"] / 3600.0, **r})
+                print(f"  {tree.name} {fmt} {engine}: {r['cpu_s']:.2f} CPU s", file=sys.stderr)
+    _print_table(rows)
     print(f"(this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB peak)")
     return 0
 

@@ -317,21 +317,22 @@ class Daemon:
         return not stalled
 
     def _wake(self, ticks: list[Tick]) -> bool:
-        """One wake: the frames since the last, then each tick on the frames received by its deadline
-        (:mod:`estimatord.wakes`); the wake's own tick (the last) runs at the wake-up time and sends the
-        frames due at its deadline. False once the duration is reached."""
+        """One wake: the frames since the last, each tick's inputs from the frames received by its deadline
+        (:mod:`estimatord.wakes`), then the ticks' steps; the wake's own tick (the last) runs at the wake-up
+        time and sends the frames due at its deadline. False once the duration is reached."""
         c0 = time.thread_time()
-        hold = self.per_wake > 1
-        self.bus.poll(hold=hold)  # frames since the last wake: decoded now, or held for their ticks
+        self.bus.poll(hold=self.per_wake > 1)  # frames since the last wake: decoded now, or held
         last = len(ticks) - 1
+        times = [tick.woke if i == last else tick.deadline for i, tick in enumerate(ticks)]
+        # All the decoding first, then all the steps: a wake's work grouped by kind stays in the caches.
+        inputs = self._inputs_at(times)
         go_on = True
         for i, tick in enumerate(ticks):
-            now = tick.woke if i == last else tick.deadline
-            if hold:
-                self.bus.release(None if i == last else tick.deadline, now)
-            send_at = tick.deadline if i == last else None
+            now, send_at, x = times[i], tick.deadline if i == last else None, inputs[i]
             try:
-                self._step(now, send_at)
+                if isinstance(x, Exception):
+                    raise x
+                self._step(now, send_at, x)
             except Exception as exc:  # nothing but a signal stops the loop: roll back, FAULT on the bus
                 self._tick_failed(exc, now, send_at)
             else:
@@ -346,11 +347,24 @@ class Daemon:
         self.monitor.last_tick_at = ticks[-1].woke
         return go_on
 
-    def _step(self, now: float, send_at: float | None) -> None:
+    def _inputs_at(self, times: list[float]) -> list[np.ndarray | Exception]:
+        """Each tick's snapshot (or what raised), the held frames up to its time decoded before it."""
+        out: list[np.ndarray | Exception] = []
+        last = len(times) - 1
+        for i, now in enumerate(times):
+            try:
+                if self.per_wake > 1:
+                    self.bus.release(None if i == last else now, now)
+                out.append(self.decoder.snapshot(now)[0])
+                self.absence.update(now)
+            except Exception as exc:  # a bug must cost this tick (FAULT), not the loop
+                out.append(exc)
+        return out
+
+    def _step(self, now: float, send_at: float | None, inputs: np.ndarray) -> None:
         if self._tick_fault_file is not None and self._tick_fault_file.exists():
             raise RuntimeError(f"injected tick fault ({TICK_FAULT_ENV})")
-        result = self.pipeline.tick(now)
-        self.absence.update(now)
+        result = self.pipeline.tick(now, inputs)
         self.estimate = self.tick_guard.published(result.estimate, now)
         self.health.restored = self.pipeline.restored
         self.health.invalid_inputs = self._tick_log.track(
@@ -368,30 +382,10 @@ class Daemon:
             self.broadcaster.send_due(send_at, self.estimate, self._status_health())
 
     def _status_health(self) -> StatusHealth:
-        return StatusHealth(
-            daemon_state=self.health.state,
-            frame_faults_total=self.input_faults.frame_fault_total(),
-            overruns_total=self.ticker.overruns,
-            state_restore_failed=self.health.state_restore_failed,
-            tick_failures_total=self.tick_guard.total,
-            input_missing=self.absence.missing,
-        )
+        return self.monitor.status_health()
 
     def _on_link_state(self, state: LinkState, reason: str) -> None:
-        self.health.link = state
-        if state is LinkState.CLOSED:
-            return
-        if self.health.state in (DaemonState.RUNNING, DaemonState.DEGRADED):
-            self.health.state = DaemonState.RUNNING if state is LinkState.UP else DaemonState.DEGRADED
-        level = "info" if state is LinkState.UP else "warning"
-        getattr(self.log, level)(
-            "bus_state",
-            state=state.value,
-            reason=reason,
-            channel=self.channel,
-            reconnects=self.bus.counters.reconnects,
-        )
-        self.notifier.status(self.monitor.status_text())
+        self.monitor.on_link_state(state, reason)
 
     def _output_marked(self, kind: str, **fields: Any) -> None:
         self.log.warning("output_marked", kind=kind, note="logged once per kind", **fields)

@@ -1,6 +1,6 @@
 """What the daemon tells about itself: systemd watchdog pings (only while ticks progress and do not keep
-failing), the periodic summary log line and notify status, and the summary fields of the final
-"stopped" line."""
+failing), the periodic summary log line and notify status, the summary fields of the final "stopped"
+line, the status frame's health, and the daemon state that follows the bus link."""
 
 from __future__ import annotations
 
@@ -9,14 +9,18 @@ import math
 import time
 from typing import TYPE_CHECKING, Any
 
+from estimatord.broadcast import StatusHealth
+from estimatord.io.reconnect import LinkState
 from estimatord.message_diagnostics import diagnose, nonzero
+from estimatord.vocab.types import DaemonState
 
 if TYPE_CHECKING:
     from estimatord.daemon import Daemon
 
 
 class DaemonMonitor:
-    """Reads a :class:`Daemon`'s ticker, bus and estimate; never changes them."""
+    """Reads a :class:`Daemon`'s ticker, bus and estimate, never changing them; sets its health's link and
+    state from the bus link (:meth:`on_link_state`)."""
 
     def __init__(self, daemon: Daemon) -> None:
         self.d = daemon
@@ -59,6 +63,32 @@ class DaemonMonitor:
                     ticks=ticks,
                     pings_sent=self.watchdog_pings,
                 )
+
+    def status_health(self) -> StatusHealth:
+        """What the status frame says about the daemon itself."""
+        d = self.d
+        return StatusHealth(
+            daemon_state=d.health.state,
+            frame_faults_total=d.input_faults.frame_fault_total(),
+            overruns_total=d.ticker.overruns,
+            state_restore_failed=d.health.state_restore_failed,
+            tick_failures_total=d.tick_guard.total,
+            input_missing=d.absence.missing,
+        )
+
+    def on_link_state(self, state: LinkState, reason: str) -> None:
+        """The bus link changed: the daemon's state follows it, logged, and told to systemd."""
+        d = self.d
+        d.health.link = state
+        if state is LinkState.CLOSED:
+            return
+        if d.health.state in (DaemonState.RUNNING, DaemonState.DEGRADED):
+            d.health.state = DaemonState.RUNNING if state is LinkState.UP else DaemonState.DEGRADED
+        level = "info" if state is LinkState.UP else "warning"
+        reconnects = d.bus.counters.reconnects
+        log = getattr(d.log, level)
+        log("bus_state", state=state.value, reason=reason, channel=d.channel, reconnects=reconnects)
+        d.notifier.status(self.status_text())
 
     def status_text(self) -> str:
         h, est = self.d.health, self.d.estimate

@@ -129,9 +129,11 @@ class TickPipeline:
         self._reset_drive()
 
     # ------------------------------------------------------------------------------------ live, per tick --
-    def tick(self, now: float) -> TickResult:
-        """One tick at time ``now`` (the loop's clock): the published estimate and what changed."""
-        inputs, _ages = self.decoder.snapshot(now)
+    def tick(self, now: float, inputs: np.ndarray | None = None) -> TickResult:
+        """One tick at time ``now`` (the loop's clock): the published estimate and what changed. ``inputs``:
+        the decoder's snapshot at ``now``, if taken already."""
+        if inputs is None:
+            inputs, _ages = self.decoder.snapshot(now)
         row = self.estimator.step(inputs)
         events: list[TickEvent] = []
         if self._track_adaptation(row):

@@ -1,5 +1,5 @@
 """Issue 13 on a real bus (vcan0, the real daemon as a subprocess): a tick failure (injected through
-``ESTIMATORD_FAULT_TICK_FILE``) shows FAULT in the mass and gradient frames within one output cycle and the
+``ESTIMATORD_FAULT_TICK_FILE``) shows FAULT in the first mass and gradient frames after it and the
 watchdog pings stop; a FIFO in place of the state file gives a clear error and a normal start without a
 restore. Every wait is for an event; the timeouts only bound a hang."""
 
@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import time
+from datetime import datetime
 from pathlib import Path
 
 import can
@@ -41,17 +42,21 @@ def test_a_failing_tick_shows_fault_at_once_and_starves_the_watchdog(
         guard = 30 * TIMEOUT_SCALE
         assert wait_until(lambda: len(sink.times("WATCHDOG")) >= 2, guard), d.log_text()
         fault_file.touch()
-        t_fault = time.time()
-        # The first mass and gradient frames after the fault say FAULT: within one output cycle.
+        # The daemon's first failed tick (its log line, written before that wake sends anything): every
+        # mass and gradient frame the bus carried after it says FAULT, the first one of each included.
+        failed = d.wait_event("daemon_fault", guard, lambda e: str(e.get("kind", "")).startswith("tick_"))
+        assert failed is not None, d.log_text()
+        t_failed = datetime.fromisoformat(str(failed["timestamp"]).replace("Z", "+00:00")).timestamp()
         seen: dict[int, tuple[float, int]] = {}
         end = time.monotonic() + guard
         while len(seen) < 2 and time.monotonic() < end:
             m = bus.recv(0.5)
-            if m is None or m.arbitration_id not in OUT or time.time() < t_fault + 0.02:
+            # The kernel's receive time on the same (guest) clock as the log's: after the failure or not.
+            if m is None or m.arbitration_id not in OUT or m.timestamp <= t_failed:
                 continue
             name, field = OUT[m.arbitration_id]
             status = int(db.get_message_by_name(name).decode(m.data, decode_choices=False)[field])
-            seen.setdefault(m.arbitration_id, (time.time(), status))  # the first of each after the fault
+            seen.setdefault(m.arbitration_id, (m.timestamp, status))  # the first of each after the fault
         assert set(seen) == set(OUT), d.log_text()
         assert all(s == EstimateStatus.FAULT for _, s in seen.values()), seen
         failing = d.wait_event("ticks_failing", guard)

@@ -22,7 +22,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 
@@ -85,16 +85,7 @@ def read_whole(path: Path, chunk: int = 1 << 20) -> bytes | bytearray:
 
 def empty_columns(n: int, fmt: str = "", width: int = MAX_PAYLOAD) -> FrameColumns:
     """Columns for ``n`` frames, zeroed, payloads ``width`` bytes wide."""
-    return FrameColumns(
-        t_s=np.zeros(n),
-        can_id=np.zeros(n, dtype=np.uint32),
-        is_extended=np.zeros(n, dtype=bool),
-        is_error=np.zeros(n, dtype=bool),
-        is_remote=np.zeros(n, dtype=bool),
-        length=np.zeros(n, dtype=np.int16),
-        data=np.zeros((n, width), dtype=np.uint8),
-        format=fmt,
-    )
+    return _columns(n, fmt, width, np.zeros)
 
 
 def unfilled_columns(n: int, fmt: str, width: int) -> FrameColumns:
@@ -102,14 +93,18 @@ def unfilled_columns(n: int, fmt: str, width: int) -> FrameColumns:
     payload bytes past the length included, and truncates to those rows). ``np.empty``, not ``np.zeros``:
     from the heap (fleet/allocator.py) a zeroed block is cleared whole, every page of it touched, while
     only the rows written of an empty one are."""
+    return _columns(n, fmt, width, np.empty)
+
+
+def _columns(n: int, fmt: str, width: int, alloc: Any) -> FrameColumns:
     return FrameColumns(
-        t_s=np.empty(n),
-        can_id=np.empty(n, dtype=np.uint32),
-        is_extended=np.empty(n, dtype=bool),
-        is_error=np.empty(n, dtype=bool),
-        is_remote=np.empty(n, dtype=bool),
-        length=np.empty(n, dtype=np.int16),
-        data=np.empty((n, width), dtype=np.uint8),
+        t_s=alloc(n),
+        can_id=alloc(n, dtype=np.uint32),
+        is_extended=alloc(n, dtype=bool),
+        is_error=alloc(n, dtype=bool),
+        is_remote=alloc(n, dtype=bool),
+        length=alloc(n, dtype=np.int16),
+        data=alloc((n, width), dtype=np.uint8),
         format=fmt,
     )
 

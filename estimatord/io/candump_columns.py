@@ -27,7 +27,7 @@ from estimatord.io.frame_columns import (
     CLASSIC_PAYLOAD,
     MAX_PAYLOAD,
     FrameColumns,
-    read_whole,
+    read_whole_array,
     unfilled_columns,
 )
 
@@ -220,21 +220,20 @@ def _skip_spaces_back(buf: np.ndarray, end: int, start: int) -> int:
 def read_candump_columns(path: Path, gz: bool) -> FrameColumns | None:
     """The frames of a candump file as columns, or None where the file needs the frame reader."""
     try:
-        raw = read_whole(path)
+        buf = read_whole_array(path)
         if gz:
-            raw = gzip.decompress(raw)
+            buf = np.frombuffer(gzip.decompress(buf.data), dtype=np.uint8)
     except (OSError, EOFError, zlib.error):
         return None  # the frame reader says where and why
-    buf = np.frombuffer(raw, dtype=np.uint8)
     # At most one frame per _SHORTEST_LINE bytes. Arrays of n_max rows are allocated, not filled
     # (unfilled_columns): only the rows written cost memory. The CAN FD pass counts the lines instead
     # (64-byte rows are worth sizing).
-    n_max = len(raw) // _SHORTEST_LINE + 1
+    n_max = len(buf) // _SHORTEST_LINE + 1
     skip_frame = np.empty(n_max, dtype=np.int64)
     skip_lines = np.empty(n_max, dtype=np.int64)
     for width in (CLASSIC_PAYLOAD, MAX_PAYLOAD):  # classic CAN first; again wider at a CAN FD payload
         if width > CLASSIC_PAYLOAD:
-            n_max = raw.count(b"\n")  # (bytes.count: no temporary array)
+            n_max = int(np.count_nonzero(buf == 10))  # line ends
         cols = unfilled_columns(n_max, "candump", width)
         flags = np.empty(n_max, dtype=np.uint8)
         n, bad_line, skips, wide = _parse(buf, _POW10, cols.t_s, cols.can_id, flags, cols.length, cols.data,

@@ -66,21 +66,34 @@ def read_whole(path: Path, chunk: int = 1 << 20) -> bytes | bytearray:
     """The file's bytes, read in chunks through the frame reader's byte-counting file (logs.py), so that an
     unreadable region fails here as it fails there (OSError; the caller then lets the frame reader say
     where). Read into one buffer of the file's size: no list of chunks joined into a second copy."""
+    buf = bytearray(path.stat().st_size)
+    got, tail = _read_into(path, memoryview(buf), chunk)
+    if got < len(buf):  # the file shrank while read
+        del buf[got:]
+    return buf + tail if tail else buf
+
+
+def read_whole_array(path: Path, chunk: int = 1 << 20) -> np.ndarray:
+    """:func:`read_whole` into a uint8 array that is not zeroed first: a ``bytearray`` of the file's size
+    is cleared before it is read into, a second pass over every byte (~0.05 CPU-s of the 82 MB of an hour's
+    candump log, about 5 % of its whole replay)."""
+    buf = np.empty(path.stat().st_size, dtype=np.uint8)
+    got, tail = _read_into(path, buf.data, chunk)
+    whole = buf[:got]
+    return np.concatenate([whole, np.frombuffer(tail, dtype=np.uint8)]) if tail else whole
+
+
+def _read_into(path: Path, view: memoryview, chunk: int) -> tuple[int, bytes]:
+    """Bytes read into ``view`` and whatever the file holds beyond it (it grew while read)."""
     from estimatord.io.logs import _CountingBinary
 
-    size = path.stat().st_size
-    buf = bytearray(size)
-    view = memoryview(buf)
-    got = 0
+    got, size = 0, len(view)
     with _CountingBinary(open(path, "rb")) as f:
         while got < size and (n := f.readinto(view[got : got + chunk])):
             got += n
         view.release()
-        if got < size:  # the file shrank while read
-            del buf[got:]
-        while block := f.read(chunk):  # or grew
-            buf += block
-    return buf
+        tail = b"".join(iter(lambda: f.read(chunk), b""))
+    return got, tail
 
 
 def empty_columns(n: int, fmt: str = "", width: int = MAX_PAYLOAD) -> FrameColumns:

@@ -17,7 +17,13 @@ import pytest
 from can.interfaces.udp_multicast.utils import pack_message
 
 from estimatord.io.datagram_rx import DatagramReader, matches
-from estimatord.io.frame_hold import SO_TIMESTAMPNS, TIMESPEC, realtime_offset
+from estimatord.io.frame_hold import (
+    SO_TIMESTAMPNS,
+    TIMESPEC,
+    TIMESTAMP_ANCILLARY_BYTES,
+    kernel_stamp,
+    realtime_offset,
+)
 from estimatord.io.link import CAN_EFF_FLAG, CAN_ERR_FLAG, CAN_RTR_FLAG, FRAME
 from estimatord.io.raw_rx import RawReader
 from estimatord.io.reconnect import ManagedBus
@@ -171,7 +177,8 @@ def test_held_frames_reach_the_tick_of_their_receive_time() -> None:
     mb.bus = object()  # type: ignore[assignment]
     mb._raw_reader = RawReader(_StampedCanSocket(frames))  # type: ignore[arg-type]
     mb.poll(hold=True)
-    assert got == [] and len(mb.held) == 4 and mb.counters.bus_off == 1 and mb.held.unstamped == 1
+    assert got == [] and len(mb.held) == 4 and mb.counters.bus_off == 1
+    assert mb.counters.extra["rx_unstamped"] == 1  # counted (and logged once)
     assert mb.release(10.010, now=10.010) == 2
     assert mb.release(10.020, now=10.020) == 1
     assert mb.release(None, now=10.021) == 1
@@ -188,11 +195,12 @@ def test_datagrams_carry_the_kernels_receive_time() -> None:
     rx, tx = _pair()
     with rx, tx:
         rx.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)  # as python-can's udp_multicast sets it
+        assert _arrival_stamps_on(rx, tx), "the kernel never stamped a datagram on arrival"
         before = time.monotonic()
         for ident in (0x100, 0x100):
             tx.send(pack_message(can.Message(arbitration_id=ident, data=b"\x01", is_extended_id=False)))
-        select.select([rx], [], [], 5.0)  # failure guard only: wait until the datagrams are there
-        time.sleep(0.05)  # the second one too; their stamps were taken when they arrived, not read
+        select.select([rx], [], [], 5.0)  # failure guard only: wait until the first datagram is there
+        time.sleep(0.05)  # its stamp was taken when it arrived, before this sleep, not when it is read
         now = time.monotonic()
         got: list[tuple[Any, ...]] = []
         reader = DatagramReader(rx, FILTERS, fd=False)
@@ -200,4 +208,21 @@ def test_datagrams_carry_the_kernels_receive_time() -> None:
         assert n == 2 and reader.unstamped == 0
         stamps = [f[-1] for f in got]
         assert before - 0.01 <= stamps[0] <= stamps[1] <= now + 0.01  # on the loop's clock, in order
-        assert now - stamps[1] >= 0.04  # the time it arrived, not the time it was read
+        assert now - stamps[0] >= 0.04  # the time it arrived, not the time it was read
+
+
+def _arrival_stamps_on(rx: socket.socket, tx: socket.socket, guard_s: float = 10.0) -> bool:
+    """Wait until the kernel stamps datagrams when they arrive. It switches arrival stamping on for the
+    whole host some time after the first socket asks (deferred work); until then a datagram is stamped
+    when it is read. Primers are sent until one comes back stamped before the pause that followed it."""
+    end = time.monotonic() + guard_s
+    while time.monotonic() < end:
+        tx.send(b"primer")
+        select.select([rx], [], [], 1.0)  # failure guard only
+        time.sleep(0.01)
+        _data, anc, _flags, _addr = rx.recvmsg(4096, TIMESTAMP_ANCILLARY_BYTES)
+        now = time.monotonic()
+        stamp = kernel_stamp(anc, realtime_offset(now))
+        if stamp is not None and now - stamp >= 0.005:
+            return True
+    return False

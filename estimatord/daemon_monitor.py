@@ -123,6 +123,7 @@ class DaemonMonitor:
             "cpu_us_max": rounded(cpu.max_s * 1e6, 1),
             "rx_frames": c.rx_frames,
             "rx_kernel_drops": c.rx_kernel_drops,
+            "rx_unstamped": c.extra.get("rx_unstamped", 0),  # held at their read time: no receive time
             "tx_frames": c.tx_frames,
             "tx_dropped": c.tx_dropped,
             "reconnects": c.reconnects,

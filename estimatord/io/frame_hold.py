@@ -45,8 +45,6 @@ class HeldFrames:
     def __init__(self) -> None:
         self._frames: list[tuple[float, Callable[..., object], tuple[Any, ...]]] = []
         self._next = 0
-        #: Frames that came without a kernel receive time (held at the time they were read instead).
-        self.unstamped = 0
 
     def __len__(self) -> int:
         return len(self._frames) - self._next

@@ -264,7 +264,11 @@ class ManagedBus:
         def keep(can_id: int, extended: bool, remote: bool, payload: bytes, at: float) -> None:
             held.add(at, deliver, (can_id, extended, remote, payload))
 
-        return keep, (realtime_offset(now) if self._frame_clock == "realtime" else 0.0)
+        return keep, self._stamp_offset(now)
+
+    def _stamp_offset(self, now: float) -> float:
+        """What a frame's own receive time is minus, to be on the loop's clock (read once per drain)."""
+        return realtime_offset(now) if self._frame_clock == "realtime" else 0.0
 
     def _other(self, now: float) -> Callable[[int, bool, bool, bool, bytes], None]:
         """Error frames (or every frame, without ``on_frame``) as a Message, at once."""
@@ -283,7 +287,7 @@ class ManagedBus:
         if bus is None:
             return
         now = self._now()
-        offset = (realtime_offset(now) if self._frame_clock == "realtime" else 0.0) if hold else None
+        offset = self._stamp_offset(now) if hold else None
         try:
             for _ in range(limit):
                 msg = bus.recv(0)
@@ -305,14 +309,14 @@ class ManagedBus:
         """socketcan read in bulk (:mod:`estimatord.io.raw_rx`), like :meth:`_drain_datagrams`."""
         now = self._now()
         sink, offset = self._sink(hold, now)
-        seen = reader.kernel_drops
+        seen, unstamped = reader.kernel_drops, reader.unstamped
         try:
             given = reader.drain(now, sink, self._other(now), self._decode_exception, offset)
             self.counters.rx_frames += given
         except OSError as exc:
             self._on_rx_error(exc)
         self.counters.rx_kernel_drops += (reader.kernel_drops - seen) & 0xFFFFFFFF
-        self.held.unstamped = reader.unstamped
+        self._count_unstamped(reader.unstamped - unstamped)
 
     def _deliver(self, msg: can.Message, now: float | None = None) -> None:
         if msg.is_error_frame:
@@ -338,7 +342,7 @@ class ManagedBus:
         """udp_multicast read in bulk (:mod:`estimatord.io.datagram_rx`); the batch stamped with one clock
         reading, or held with each frame's receive time. Error frames, or frames without ``on_frame``, go
         through ``on_message`` as a Message."""
-        now, malformed = self._now(), reader.malformed
+        now, malformed, unstamped = self._now(), reader.malformed, reader.unstamped
         sink, offset = self._sink(hold, now)
         try:
             given = reader.drain(now, sink, self._other(now), self._decode_exception, offset)
@@ -347,7 +351,17 @@ class ManagedBus:
             self._on_rx_error(exc)
         if reader.malformed != malformed:
             self.counters.extra["rx_malformed"] = reader.malformed
-        self.held.unstamped = reader.unstamped
+        self._count_unstamped(reader.unstamped - unstamped)
+
+    def _count_unstamped(self, new: int) -> None:
+        """Frames held at their read time for want of a kernel receive time: counted, logged once."""
+        if new <= 0:
+            return
+        total = self.counters.extra.get("rx_unstamped", 0) + new
+        self.counters.extra["rx_unstamped"] = total
+        if total == new:
+            self._log.warning("frames_without_receive_time", channel=self.channel, frames=new,
+                              note="held at the time they were read; logged once")
 
     def _on_rx_error(self, exc: BaseException) -> None:
         code = _errno_of(exc)

@@ -82,5 +82,5 @@ def test_every_jitted_core_module_is_in_the_cache_key() -> None:
     """A jitted module missing from JIT_MODULES would run stale cached code after a layout change
     (uncertainty.py was missing until the online-offset work tripped over it)."""
     core = Path(jc.__file__).resolve().parent
-    jitted = {p.stem for p in core.glob("*.py") if "@njit" in p.read_text() and p.stem != "jit_cache"}
+    jitted = {p.stem for p in core.glob("*.py") if "\n@kernel_jit\n" in p.read_text()}
     assert jitted <= set(jc.JIT_MODULES), sorted(jitted - set(jc.JIT_MODULES))

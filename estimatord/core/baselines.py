@@ -35,12 +35,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from . import layout as L
+from .jit import kernel_jit
 
 
-@njit()
+@kernel_jit
 def rls_step(st: np.ndarray, pr: np.ndarray, phi: float, y: float, adapt: bool) -> None:
     """Appendix B: one step of continuous-time RLS with forgetting for p2 = F_ref/m."""
     if not adapt:
@@ -56,12 +56,12 @@ def rls_step(st: np.ndarray, pr: np.ndarray, phi: float, y: float, adapt: bool) 
     st[L.S_RLS_TH] = min(max(st[L.S_RLS_TH], pr[L.P_P2_MIN]), pr[L.P_P2_MAX])
 
 
-@njit()
+@kernel_jit
 def rls_std_p2(st: np.ndarray, pr: np.ndarray) -> float:
     return math.sqrt(max(st[L.S_RLS_VAR], 0.0) * pr[L.P_K] / st[L.S_RLS_I])
 
 
-@njit()
+@kernel_jit
 def rls_multi_step(st: np.ndarray, pr: np.ndarray, u_f: float, y: float, adapt_mass: bool) -> None:
     """Vahidi et al.: RLS with vector forgetting for [p1, p2]."""
     f0 = -1.0
@@ -104,13 +104,13 @@ def rls_multi_step(st: np.ndarray, pr: np.ndarray, u_f: float, y: float, adapt_m
     st[L.S_RM_TH + 1] = min(max(st[L.S_RM_TH + 1], pr[L.P_P2_MIN]), pr[L.P_P2_MAX])
 
 
-@njit()
+@kernel_jit
 def rls_multi_std_p2(st: np.ndarray, pr: np.ndarray) -> float:
     # P is per-sample information: scale by the number of samples in one filter correlation time.
     return math.sqrt(max(st[L.S_RM_VAR], 0.0) * st[L.S_RM_P + 3] * pr[L.P_K] / pr[L.P_DT])
 
 
-@njit()
+@kernel_jit
 def kf_step(st: np.ndarray, pr: np.ndarray, v: float, u: float, p1: float, adapt_mass: bool) -> None:
     """Appendix C: Kalman filter on [v, p2] with the gradient as a known input."""
     h = pr[L.P_DT]

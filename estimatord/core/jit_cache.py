@@ -9,10 +9,10 @@ folders are pruned.
 Why "at first use" and not ``cache=True``: a ``cache=True`` dispatcher picks its cache folder when it is
 decorated, i.e. at import of its module, and (numba's in-tree locator) creates folders there; a setting made
 later is never seen, and one made at import is I/O at import. So the core's jitted functions are plain
-``@njit``, and ``enable_jit_cache`` (which ``Estimator()`` calls, before anything is compiled) computes the
-folder, then gives each core dispatcher its cache with numba's CACHE_DIR set to it for that moment only:
-nothing else in the process (the simulator's own jitted code) is redirected. Code that calls the kernels
-without an Estimator (unit tests) compiles in memory, with the same numbers.
+``@kernel_jit`` (jit.py), and ``enable_jit_cache`` (which ``Estimator()`` calls, before anything is
+compiled) computes the folder, then gives each core dispatcher its cache with numba's CACHE_DIR set to it
+for that moment only: nothing else in the process (the simulator's own jitted code) is redirected. Code
+that calls the kernels without an Estimator (unit tests) compiles in memory, with the same numbers.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from typing import Final
 
 #: The modules whose jitted code bakes in layout's constants (core's, and the vocabulary's input indices).
 JIT_MODULES: Final = (
+    "jit",
     "layout",
     "model",
     "pea",
@@ -42,7 +43,7 @@ JIT_MODULES: Final = (
     "../vocab/types",
 )
 #: Those of them that define jitted functions.
-_JITTED: Final = tuple(m for m in JIT_MODULES if m not in ("layout", "../vocab/types"))
+_JITTED: Final = tuple(m for m in JIT_MODULES if m not in ("jit", "layout", "../vocab/types"))
 _CORE_DIR: Final = Path(__file__).resolve().parent
 
 _enabled: list[Path] = []  # the folder, once enabled in this process

@@ -19,11 +19,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from estimatord.vocab.types import G
 
 from . import layout as L
+from .jit import kernel_jit
 from .output import ST_FAULT
 from .route import method_route
 from .tick_estimate import estimators
@@ -31,7 +31,7 @@ from .tick_output import output
 from .tick_signals import filters, forces, hold_invalid, read_inputs, regressor, supervision
 
 
-@njit()
+@kernel_jit
 def init_state(st: np.ndarray, pr: np.ndarray) -> None:
     """Fresh state: nominal mass, flat road, empty regressors."""
     st[:] = 0.0
@@ -70,7 +70,7 @@ def init_state(st: np.ndarray, pr: np.ndarray) -> None:
     st[L.S_OUT + L.O_COND] = 1e12
 
 
-@njit()
+@kernel_jit
 def restore(st: np.ndarray, pr: np.ndarray, mass: float, std: float) -> None:
     """Seed every mass estimator with a persisted (or suspect) mass, its spread widened: the load may have
     changed. The mass estimators' data memories are cleared (old data describe the old load); the status then
@@ -120,7 +120,7 @@ def restore(st: np.ndarray, pr: np.ndarray, mass: float, std: float) -> None:
     st[L.S_OUT + L.O_MASS_STD] = sd
 
 
-@njit()
+@kernel_jit
 def _fault_reset(st: np.ndarray, pr: np.ndarray) -> None:
     have = st[L.S_HAVE_TRUST] > 0.5
     tm = st[L.S_TRUST_M]
@@ -135,7 +135,7 @@ def _fault_reset(st: np.ndarray, pr: np.ndarray) -> None:
     st[L.S_FAULT_T] = pr[L.P_FAULT_HOLD]
 
 
-@njit()
+@kernel_jit
 def step(st: np.ndarray, pr: np.ndarray, x: np.ndarray, out: np.ndarray, work: np.ndarray) -> None:
     """One tick. ``x``: inputs (N_INPUTS, NaN = invalid now); ``out``: the 8 output values (written)."""
     h = pr[L.P_DT]
@@ -161,7 +161,7 @@ def step(st: np.ndarray, pr: np.ndarray, x: np.ndarray, out: np.ndarray, work: n
         out[L.O_REASONS] = reasons
 
 
-@njit()
+@kernel_jit
 def run(st: np.ndarray, pr: np.ndarray, xs: np.ndarray, outs: np.ndarray, work: np.ndarray) -> None:
     """The batch kernel: ``step`` over every row of ``xs`` (T x N_INPUTS) into ``outs`` (T x 8)."""
     for t in range(xs.shape[0]):

@@ -29,7 +29,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from estimatord.vocab.settings import EstimatorSettings
 from estimatord.vocab.types import (
@@ -45,6 +44,7 @@ from estimatord.vocab.types import (
 from estimatord.vocab.vehicle import VehicleParams
 
 from . import layout as L
+from .jit import kernel_jit
 
 # ---------------------------------------------------------------- conversions (Python and jitted)
 
@@ -59,13 +59,13 @@ def scaling_matrix(vehicle: VehicleParams, est: EstimatorSettings) -> np.ndarray
     return np.diag([1.0 / G, 1.0 / force_scale(vehicle, est)])
 
 
-@njit()
+@kernel_jit
 def s_from_theta(theta: float, cmu: float) -> float:
     """s of eq. 4b: sin(θ + atan C_mu)/cos(atan C_mu) = sin θ + C_mu cos θ."""
     return math.sin(theta) + cmu * math.cos(theta)
 
 
-@njit()
+@kernel_jit
 def theta_from_s(s: float, cmu: float) -> float:
     """Inverse of eq. 4b: θ = asin(s cos α) - α, α = atan C_mu (s·cos α clipped to [-1, 1])."""
     alpha = math.atan(cmu)
@@ -77,13 +77,13 @@ def theta_from_s(s: float, cmu: float) -> float:
     return math.asin(x) - alpha
 
 
-@njit()
+@kernel_jit
 def p1_from_grade_pct(pct: float, cmu: float) -> float:
     """Scaled first parameter g·s for a gradient in percent."""
     return G * s_from_theta(math.atan(pct / 100.0), cmu)
 
 
-@njit()
+@kernel_jit
 def grade_pct_from_p1(p1: float, cmu: float) -> float:
     """Gradient in percent (100 tan θ, + uphill) from the scaled first parameter g·s."""
     return 100.0 * math.tan(theta_from_s(p1 / G, cmu))
@@ -102,7 +102,7 @@ def mass_gradient_to_theta(mass_kg: float, grade_pct: float, cmu: float) -> tupl
 # ---------------------------------------------------------------- closed-form linear algebra
 
 
-@njit()
+@kernel_jit
 def eig_sym2(a: float, b: float, d: float) -> tuple[float, float]:
     """Eigenvalues (min, max) of the symmetric [[a, b], [b, d]]."""
     m = 0.5 * (a + d)
@@ -110,7 +110,7 @@ def eig_sym2(a: float, b: float, d: float) -> tuple[float, float]:
     return m - r, m + r
 
 
-@njit()
+@kernel_jit
 def eig_sym3(a11: float, a12: float, a13: float, a22: float, a23: float, a33: float) -> tuple[float, float]:
     """Eigenvalues (min, max) of a symmetric 3x3 matrix, closed form (trigonometric method)."""
     p1 = a12 * a12 + a13 * a13 + a23 * a23
@@ -143,7 +143,7 @@ def eig_sym3(a11: float, a12: float, a13: float, a22: float, a23: float, a33: fl
 COND_MAX = 1e12  # reported for a singular (or empty) M
 
 
-@njit()
+@kernel_jit
 def cond_from_eigs(lo: float, hi: float) -> float:
     """Eq. 23, max eig / min eig, capped at COND_MAX (M is PSD: a zero or min eig -> cap)."""
     if not (hi > 0.0) or not math.isfinite(hi):
@@ -153,7 +153,7 @@ def cond_from_eigs(lo: float, hi: float) -> float:
     return hi / lo
 
 
-@njit()
+@kernel_jit
 def solve3(a: np.ndarray, r0: float, r1: float, r2: float) -> tuple[float, float, float]:
     """Solve the 3x3 system a·x = r (a row-major, 9 entries) by Cramer's rule; (nan, nan, nan) if singular."""
     c00 = a[4] * a[8] - a[5] * a[7]
@@ -171,7 +171,7 @@ def solve3(a: np.ndarray, r0: float, r1: float, r2: float) -> tuple[float, float
 # ---------------------------------------------------------------- forces (jitted, per tick)
 
 
-@njit()
+@kernel_jit
 def endurance_brake_torques(pr: np.ndarray, x: np.ndarray) -> tuple[float, float, bool]:
     """(engine brake torque at the crank, retarder torque at the gearbox output, valid), Nm, negative braking;
     0 where not configured. A configured one without a value (frame missing) makes the force unknown."""
@@ -185,7 +185,7 @@ def endurance_brake_torques(pr: np.ndarray, x: np.ndarray) -> tuple[float, float
     return te_brake, t_ret, ok
 
 
-@njit()
+@kernel_jit
 def powertrain_force(pr: np.ndarray, x: np.ndarray) -> tuple[float, bool, bool]:
     """Drive force at the wheels from the powertrain (N), before friction braking.
 
@@ -227,7 +227,7 @@ def powertrain_force(pr: np.ndarray, x: np.ndarray) -> tuple[float, bool, bool]:
     return 0.0, True, False
 
 
-@njit()
+@kernel_jit
 def torque_offset_gain(pr: np.ndarray, x: np.ndarray) -> float:
     """∂F_drive/∂(torque offset), N per Nm: the engaged gear's overall ratio (× η, or ÷ η in overrun) / r
     for a reported engine torque (a crank offset enters each gear through its ratio); 1/r for a measured
@@ -254,7 +254,7 @@ def torque_offset_gain(pr: np.ndarray, x: np.ndarray) -> float:
     return 0.0
 
 
-@njit()
+@kernel_jit
 def brake_force(pr: np.ndarray, x: np.ndarray) -> tuple[float, bool]:
     """Friction-brake force magnitude (N, ≥ 0): brake torque / wheel radius, else pressure × gain."""
     if pr[L.P_AVAIL + IN_BRAKE_TORQUE] > 0.5:
@@ -270,14 +270,14 @@ def brake_force(pr: np.ndarray, x: np.ndarray) -> tuple[float, bool]:
     return 0.0, True
 
 
-@njit()
+@kernel_jit
 def net_force(pr: np.ndarray, f_drive: float, v: float) -> float:
     """Eq. 5: F_net = F_drive - C_VF·v - ½ρC_dA_f·v²·sgn v."""
     f_net: float = f_drive - pr[L.P_CVF] * v - pr[L.P_CDA_HALF_RHO] * v * abs(v)
     return f_net
 
 
-@njit()
+@kernel_jit
 def gear_equivalent_mass(pr: np.ndarray, x: np.ndarray) -> float:
     """Driveline inertia in the engaged gear as an equivalent mass (kg), 0 if not configured."""
     if pr[L.P_AVAIL + IN_GEAR] <= 0.5:

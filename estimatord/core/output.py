@@ -23,11 +23,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from estimatord.vocab.types import EstimateStatus
 
 from . import layout as L
+from .jit import kernel_jit
 
 ST_INIT = int(EstimateStatus.INIT)
 ST_CONVERGING = int(EstimateStatus.CONVERGING)
@@ -36,7 +36,7 @@ ST_INVALID = int(EstimateStatus.INVALID)
 ST_FAULT = int(EstimateStatus.FAULT)
 
 
-@njit()
+@kernel_jit
 def mass_filter(st: np.ndarray, pr: np.ndarray, z: float, adapt: bool) -> None:
     """One tick of the supervised constant-parameter Kalman filter (III-A); holds when ``adapt`` is False."""
     if not adapt or not math.isfinite(z):
@@ -60,7 +60,7 @@ def mass_filter(st: np.ndarray, pr: np.ndarray, z: float, adapt: bool) -> None:
     st[L.S_ADAPTED] = 1.0
 
 
-@njit()
+@kernel_jit
 def gradient_filter(st: np.ndarray, pr: np.ndarray, z_pct: float) -> None:
     """Random-walk Kalman filter on the gradient (%): light smoothing, and a spread."""
     if not math.isfinite(z_pct):
@@ -77,7 +77,7 @@ def gradient_filter(st: np.ndarray, pr: np.ndarray, z_pct: float) -> None:
     st[L.S_KG_PREV] = st[L.S_KG]
 
 
-@njit()
+@kernel_jit
 def gradient_lag_pct(st: np.ndarray, pr: np.ndarray) -> float:
     """The error (% grade) of a gradient that trails the road by the path's lag while the road changes:
     lag × the estimate's rate of change. On a ramp's transition (20-30 % within a second) it is the error;
@@ -85,7 +85,7 @@ def gradient_lag_pct(st: np.ndarray, pr: np.ndarray) -> float:
     return float(pr[L.P_GRAD_LAG] * abs(st[L.S_KG_RATE]))
 
 
-@njit()
+@kernel_jit
 def mass_status(st: np.ndarray, pr: np.ndarray, mass: float, std: float) -> int:
     """Status of the mass (types.EstimateStatus), one rule (README "Statuses"): FAULT while a fault is shown;
     INIT before any data or restore; VALID while the 2σ band lies within ``mass_valid_tolerance_pct`` of the
@@ -100,7 +100,7 @@ def mass_status(st: np.ndarray, pr: np.ndarray, mass: float, std: float) -> int:
     return ST_CONVERGING
 
 
-@njit()
+@kernel_jit
 def remember_trusted(st: np.ndarray, status: int, mass: float, std: float) -> None:
     if status == ST_VALID:
         st[L.S_TRUST_M] = mass

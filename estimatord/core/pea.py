@@ -71,18 +71,18 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from .jit import kernel_jit
 from .model import cond_from_eigs, eig_sym2, eig_sym3, solve3
 
 
-@njit()
+@kernel_jit
 def foh(xf: float, x_prev: float, x_now: float, a: float, k: float, h: float) -> float:
     """Exact step of k·ẋ_f + x_f = x for x linear between the samples x_prev and x_now (eq. 12)."""
     return a * xf + (1.0 - a) * x_prev + (1.0 - k * (1.0 - a) / h) * (x_now - x_prev)
 
 
-@njit()
+@kernel_jit
 def update_law(
     th: np.ndarray,
     m: np.ndarray,
@@ -147,7 +147,7 @@ def update_law(
         th[2] = x2
 
 
-@njit()
+@kernel_jit
 def scalar_update(th: float, m: float, n: float, gam: float, omega1: float, omega2: float, eps: float,
                   h: float) -> float:
     """Semi-implicit step of eq. 9/11a for one parameter (Ω = 1, no observer term)."""
@@ -156,7 +156,7 @@ def scalar_update(th: float, m: float, n: float, gam: float, omega1: float, omeg
     return (th + h * gam * c * m * n) / (1.0 + h * gam * c * m * m)
 
 
-@njit()
+@kernel_jit
 def condition_number(m: np.ndarray, three: bool) -> float:
     """Eq. 23 from closed-form eigenvalues of the symmetric M (2x2 block, or 3x3 with the bias)."""
     if three:
@@ -166,7 +166,7 @@ def condition_number(m: np.ndarray, three: bool) -> float:
     return cond_from_eigs(lo, hi)
 
 
-@njit()
+@kernel_jit
 def regressor_add(m: np.ndarray, n: np.ndarray, f0: float, f1: float, f2: float, kap: float,
                   one_minus_a: float) -> None:
     """Add one row's (1-a)·φᵀφ and (1-a)·φᵀκ to M, N (eq. 11b-c / 20, after the decay)."""

@@ -11,9 +11,8 @@ from __future__ import annotations
 
 from typing import Final, NamedTuple
 
-from numba import njit
-
 from . import layout as L
+from .jit import kernel_jit
 
 # How the output mass and its spread are formed.
 III_A: Final = 0  # coupled PEA behind the supervised output filter (pea)
@@ -34,7 +33,7 @@ class MethodRoute(NamedTuple):
     spread: int  # SPREAD_* of a baseline
 
 
-@njit()
+@kernel_jit
 def method_route(pr_method: float) -> MethodRoute:
     """The one dispatch on the method (pr[P_METHOD], the order of types.ESTIMATORS)."""
     method = int(pr_method)

@@ -21,7 +21,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from estimatord.vocab.types import (
     IN_ABS_ACTIVE,
@@ -37,17 +36,18 @@ from estimatord.vocab.types import (
 )
 
 from . import layout as L
+from .jit import kernel_jit
 
 _RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
 
 
-@njit()
+@kernel_jit
 def _avail(pr: np.ndarray, i: int) -> bool:
     mapped: bool = pr[L.P_AVAIL + i] > 0.5
     return mapped
 
 
-@njit()
+@kernel_jit
 def _above(value: float, thr: float, prev: bool, hyst: float) -> bool:
     """value > thr, released only below thr·(1 - hyst)."""
     if prev:
@@ -55,7 +55,7 @@ def _above(value: float, thr: float, prev: bool, hyst: float) -> bool:
     return value > thr
 
 
-@njit()
+@kernel_jit
 def _below(value: float, thr: float, prev: bool, hyst: float) -> bool:
     """value < thr, released only above thr·(1 + hyst)."""
     if prev:
@@ -63,7 +63,7 @@ def _below(value: float, thr: float, prev: bool, hyst: float) -> bool:
     return value < thr
 
 
-@njit()
+@kernel_jit
 def _flag(pr: np.ndarray, x: np.ndarray, i: int) -> tuple[bool, bool]:
     """(flag set, invalid) for an optional 0/1 input; unmapped -> (False, False)."""
     if not _avail(pr, i):
@@ -74,7 +74,7 @@ def _flag(pr: np.ndarray, x: np.ndarray, i: int) -> tuple[bool, bool]:
     return val >= 0.5, False
 
 
-@njit()
+@kernel_jit
 def _braking(pr: np.ndarray, x: np.ndarray, prev: bool, hy: float) -> tuple[bool, bool]:
     """BRAKING: any available brake signal. Returns (active, an input invalid)."""
     braking, invalid = _flag(pr, x, IN_BRAKE_SWITCH)
@@ -93,7 +93,7 @@ def _braking(pr: np.ndarray, x: np.ndarray, prev: bool, hy: float) -> tuple[bool
     return braking, invalid
 
 
-@njit()
+@kernel_jit
 def _gear(st: np.ndarray, pr: np.ndarray, x: np.ndarray) -> tuple[int, bool, bool, bool]:
     """Gear state: (engaged gear, gear known, GEAR_SHIFT active, an input invalid). A shift is the flag, or
     the engaged gear changing."""
@@ -115,7 +115,7 @@ def _gear(st: np.ndarray, pr: np.ndarray, x: np.ndarray) -> tuple[int, bool, boo
     return gi, gear_ok, shifting, invalid or bad
 
 
-@njit()
+@kernel_jit
 def _shaft_speed(pr: np.ndarray, x: np.ndarray, i: int) -> tuple[float, bool]:
     """(speed, invalid) of an optional shaft-speed input; unmapped -> (nan, False)."""
     if not _avail(pr, i):
@@ -124,7 +124,7 @@ def _shaft_speed(pr: np.ndarray, x: np.ndarray, i: int) -> tuple[float, bool]:
     return n, not math.isfinite(n)
 
 
-@njit()
+@kernel_jit
 def _converter_slip(
     pr: np.ndarray, x: np.ndarray, v: float, gi: int, gear_ok: bool, prev: bool, hy: float
 ) -> tuple[bool, bool]:
@@ -144,7 +144,7 @@ def _converter_slip(
     return slip, bad_e or bad_t
 
 
-@njit()
+@kernel_jit
 def _high_lat(pr: np.ndarray, x: np.ndarray, prev: bool, hy: float) -> tuple[bool, bool]:
     """HIGH_LAT_ACCEL: (active, input invalid)."""
     if not _avail(pr, IN_AY):
@@ -155,12 +155,12 @@ def _high_lat(pr: np.ndarray, x: np.ndarray, prev: bool, hy: float) -> tuple[boo
     return _above(abs(ay), pr[L.P_MAX_AY], prev, hy), False
 
 
-@njit()
+@kernel_jit
 def _bit(active: bool, i: int) -> int:
     return (1 << i) if active else 0
 
 
-@njit()
+@kernel_jit
 def _criteria(st: np.ndarray, pr: np.ndarray, x: np.ndarray, v: float, f_pt: float, cond: float) -> int:
     """Every criterion's raw verdict this tick, as a bitmask of C_* (before enables and hold-off)."""
     hy = pr[L.P_HYST]
@@ -190,7 +190,7 @@ def _criteria(st: np.ndarray, pr: np.ndarray, x: np.ndarray, v: float, f_pt: flo
     return active | _bit(invalid, L.C_INPUT_INVALID)
 
 
-@njit()
+@kernel_jit
 def supervise(st: np.ndarray, pr: np.ndarray, x: np.ndarray, v: float, f_pt: float, cond: float) -> int:
     """One tick of the supervisor. Returns the reasons bitmask (0: mass adaptation allowed)."""
     active = _criteria(st, pr, x, v, f_pt, cond)

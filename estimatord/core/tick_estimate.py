@@ -9,10 +9,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from . import layout as L
 from .baselines import kf_step, rls_multi_step, rls_step
+from .jit import kernel_jit
 from .model import solve3
 from .pea import scalar_update, update_law
 from .route import BASELINE, III_A, SPREAD_RLS, SPREAD_RLS_MULTI, MethodRoute
@@ -28,12 +28,12 @@ from .uncertainty import (
 )
 
 
-@njit()
+@kernel_jit
 def _clamp(x: float, lo: float, hi: float) -> float:
     return min(max(x, lo), hi)
 
 
-@njit()
+@kernel_jit
 def _ls_distance_p2(m: np.ndarray, n: np.ndarray, th: np.ndarray, three: bool) -> float:
     """Second component of M⁻¹(MΘ - N) (= Θ - Θ_LS); inf where M is singular."""
     e0 = m[0] * th[0] + m[1] * th[1] + m[2] * th[2] - n[0]
@@ -49,7 +49,7 @@ def _ls_distance_p2(m: np.ndarray, n: np.ndarray, th: np.ndarray, three: bool) -
     return d1_2x2
 
 
-@njit()
+@kernel_jit
 def _coupled_pea(
     st: np.ndarray, pr: np.ndarray, v: float, u_raw: float, regress: bool, work: np.ndarray
 ) -> bool:
@@ -74,7 +74,7 @@ def _coupled_pea(
     return converged
 
 
-@njit()
+@kernel_jit
 def _observer(st: np.ndarray, pr: np.ndarray, v: float, u_raw: float) -> None:
     """Observer (eq. 10), exact step for the held right-hand side."""
     h = pr[L.P_DT]
@@ -87,7 +87,7 @@ def _observer(st: np.ndarray, pr: np.ndarray, v: float, u_raw: float) -> None:
         st[L.S_XHAT] += h * acc_hat
 
 
-@njit()
+@kernel_jit
 def _series_gradient(
     st: np.ndarray, pr: np.ndarray, kappa: float, uf: float, af: float, beta_s: float, fused: bool,
     clean_force: bool, p2_fix: float,
@@ -113,7 +113,7 @@ def _series_gradient(
         st[L.S_THG] = st[L.S_TH + 0]
 
 
-@njit()
+@kernel_jit
 def _series_mass_intercept(
     st: np.ndarray, pr: np.ndarray, uf: float, y0: float, y1: float, ww: float, work: np.ndarray
 ) -> None:
@@ -161,7 +161,7 @@ def _series_mass_intercept(
     st[L.S_THM] = _clamp(thsr[0], pr[L.P_P2_MIN], pr[L.P_P2_MAX])
 
 
-@njit()
+@kernel_jit
 def _series_mass(
     st: np.ndarray, pr: np.ndarray, kappa: float, uf: float, af: float, beta_s: float, fused: bool,
     work: np.ndarray,
@@ -201,7 +201,7 @@ def _series_mass(
     st[L.S_SM_VAR] += (1.0 - am) * (res * res - st[L.S_SM_VAR])
 
 
-@njit()
+@kernel_jit
 def estimators(
     st: np.ndarray, pr: np.ndarray, route: MethodRoute, v: float, u_raw: float, kappa: float, uf: float,
     af: float, fused: bool, regress: bool, reasons: int, washed: bool, work: np.ndarray,

@@ -8,10 +8,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from . import layout as L
 from .baselines import rls_multi_std_p2, rls_std_p2
+from .jit import kernel_jit
 from .model import grade_pct_from_p1
 from .output import (
     ST_CONVERGING,
@@ -37,7 +37,7 @@ from .uncertainty import (
 BIT_ILL_CONDITIONED = 1 << L.C_ILL_CONDITIONED
 
 
-@njit()
+@kernel_jit
 def _series_mass_spread(
     st: np.ndarray, pr: np.ndarray, p2_src: float, adapting: bool
 ) -> tuple[float, float, float]:
@@ -74,7 +74,7 @@ least the filter constant k; uncertainty.statistical_correlation_s). Also return
     return mass, mstd, share
 
 
-@njit()
+@kernel_jit
 def _baseline_mass_spread(
     st: np.ndarray, pr: np.ndarray, spread: int, p2_src: float, adapting: bool
 ) -> tuple[float, float]:
@@ -95,7 +95,7 @@ def _baseline_mass_spread(
     return mass, mass * sp2 / p2_src
 
 
-@njit()
+@kernel_jit
 def _mass_and_spread(
     st: np.ndarray, pr: np.ndarray, route: MethodRoute, p2_src: float, adapting: bool
 ) -> tuple[float, float]:
@@ -112,7 +112,7 @@ def _mass_and_spread(
     return mass, math.sqrt(mstd * mstd + sys_std * sys_std)
 
 
-@njit()
+@kernel_jit
 def _state_finite(st: np.ndarray) -> bool:
     finite = True
     for i in range(L.N_STATE):
@@ -122,7 +122,7 @@ def _state_finite(st: np.ndarray) -> bool:
     return finite
 
 
-@njit()
+@kernel_jit
 def _gradient_status(
     st: np.ndarray, pr: np.ndarray, route: MethodRoute, warm: bool, reasons: int, gstd: float
 ) -> int:
@@ -137,7 +137,7 @@ def _gradient_status(
     return ST_VALID
 
 
-@njit()
+@kernel_jit
 def _publish(
     st: np.ndarray, pr: np.ndarray, route: MethodRoute, out: np.ndarray, mass: float, mstd: float,
     warm: bool, reasons: int, cond: float,
@@ -163,7 +163,7 @@ def _publish(
         st[L.S_OUT + i] = out[i]
 
 
-@njit()
+@kernel_jit
 def output(
     st: np.ndarray, pr: np.ndarray, route: MethodRoute, out: np.ndarray, reasons: int, ok: bool,
     warm: bool, regress: bool, cond: float,

@@ -8,11 +8,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from estimatord.vocab.types import IN_AX, IN_V, G
 
 from . import layout as L
+from .jit import kernel_jit
 from .model import brake_force, gear_equivalent_mass, net_force, powertrain_force, torque_offset_gain
 from .output import ST_FAULT, ST_INVALID
 from .pea import condition_number, foh, regressor_add
@@ -36,7 +36,7 @@ V_MAX = 120.0  # m/s: beyond this a speed is not a road car's
 AX_MAX = 30.0  # m/s²
 
 
-@njit()
+@kernel_jit
 def read_inputs(pr: np.ndarray, x: np.ndarray) -> tuple[bool, float, float, float]:
     """Inputs: (valid, speed, powertrain force, brake force). Not valid when the speed or a force is not
     finite or out of physical range."""
@@ -47,7 +47,7 @@ def read_inputs(pr: np.ndarray, x: np.ndarray) -> tuple[bool, float, float, floa
     return valid, v, f_pt, f_br
 
 
-@njit()
+@kernel_jit
 def hold_invalid(st: np.ndarray, out: np.ndarray) -> None:
     """Invalid inputs hold everything: the last output, INVALID (or FAULT while one is shown), and the filters
     re-initialise when the inputs return."""
@@ -60,7 +60,7 @@ def hold_invalid(st: np.ndarray, out: np.ndarray) -> None:
     out[L.O_REASONS] = BIT_INPUT_INVALID
 
 
-@njit()
+@kernel_jit
 def forces(
     st: np.ndarray, pr: np.ndarray, x: np.ndarray, v: float, f_pt: float, f_br: float
 ) -> tuple[float, float, bool, float]:
@@ -81,7 +81,7 @@ def forces(
     return u, meq, ax_ok, acc
 
 
-@njit()
+@kernel_jit
 def _speed_force_filters(st: np.ndarray, pr: np.ndarray, v: float, u: float) -> None:
     """Input filters (eq. 12) of speed, force, the force errors' regressors and the in-series gradient,
     first-order hold, exact."""
@@ -113,7 +113,7 @@ def _speed_force_filters(st: np.ndarray, pr: np.ndarray, v: float, u: float) -> 
     st[L.S_P1_PREV] = p1_in
 
 
-@njit()
+@kernel_jit
 def _accel_filter(st: np.ndarray, pr: np.ndarray, ax_ok: bool, acc: float) -> None:
     """The accelerometer's filter (eq. 18): its own warm-up, restarted whenever it drops out."""
     if ax_ok:
@@ -129,7 +129,7 @@ def _accel_filter(st: np.ndarray, pr: np.ndarray, ax_ok: bool, acc: float) -> No
         st[L.S_AX_REINIT] = 1.0
 
 
-@njit()
+@kernel_jit
 def filters(
     st: np.ndarray, pr: np.ndarray, v: float, u: float, meq: float, ax_ok: bool, acc: float
 ) -> tuple[float, float, float, float, bool, bool, bool]:
@@ -150,7 +150,7 @@ def filters(
     return kappa, uf, u_raw, af, fused, warm, regress
 
 
-@njit()
+@kernel_jit
 def regressor(
     st: np.ndarray, pr: np.ndarray, kappa: float, uf: float, af: float, fused: bool, regress: bool
 ) -> float:
@@ -175,7 +175,7 @@ def regressor(
     return cond
 
 
-@njit()
+@kernel_jit
 def supervision(
     st: np.ndarray, pr: np.ndarray, x: np.ndarray, v: float, f_pt: float, cond: float, uf: float,
     fused: bool, warm: bool, regress: bool,

@@ -39,11 +39,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
 from estimatord.vocab.types import G
 
 from . import layout as L
+from .jit import kernel_jit
 
 #: Weight of the prior correlation time (RES_WINDOW_S) against the measured one, in units of the accepted
 #: data's weight (1 - e^{-λT}): 0.1 ≈ 5 s of accepted data at the mass memory of 50 s.
@@ -53,7 +53,7 @@ RES_PRIOR_WEIGHT = 0.1
 RES_WINDOW_S = 10.0
 
 
-@njit()
+@kernel_jit
 def residual_correlation(st: np.ndarray, pr: np.ndarray, res: float) -> None:
     """Batch means of the mass rows' (signed) residual, on accepted ticks: var(LP r) ≈ var(r)·τ/(2·window)
     for a residual with integrated correlation time τ (statistical_correlation_s)."""
@@ -66,7 +66,7 @@ def residual_correlation(st: np.ndarray, pr: np.ndarray, res: float) -> None:
     st[L.S_SM_W] += g1 * (1.0 - st[L.S_SM_W])
 
 
-@njit()
+@kernel_jit
 def residual_variance(st: np.ndarray) -> float:
     """The mass rows' residual variance, corrected for the average's start from zero (its weights sum to
     S_SM_W < 1 for the first memories of accepted data): uncorrected it would start near zero and make the
@@ -74,7 +74,7 @@ def residual_variance(st: np.ndarray) -> float:
     return float(st[L.S_SM_VAR] / max(st[L.S_SM_W], 1e-3))
 
 
-@njit()
+@kernel_jit
 def statistical_correlation_s(st: np.ndarray, pr: np.ndarray) -> float:
     """The residual's integrated correlation time (s), at least the input filter's k (eq. 12): the rows
     are filtered over k, and correlated input errors (a wandering torque model) keep them correlated longer,
@@ -87,7 +87,7 @@ def statistical_correlation_s(st: np.ndarray, pr: np.ndarray) -> float:
     return float(max(k, (RES_PRIOR_WEIGHT * RES_WINDOW_S + w * measured) / (RES_PRIOR_WEIGHT + w)))
 
 
-@njit()
+@kernel_jit
 def intercept_regressor(st: np.ndarray) -> tuple[float, float, float, float]:
     """(M00, M01, M11, det) of the mass estimator's slope-and-intercept regressor M_s; det is 0.0 where
     M_s is singular to working precision (no usable slope yet)."""
@@ -96,14 +96,14 @@ def intercept_regressor(st: np.ndarray) -> tuple[float, float, float, float]:
     return m00, m01, m11, (det if det > 1e-12 * max(m00 * m11, 1e-300) else 0.0)
 
 
-@njit()
+@kernel_jit
 def long_run_variance(st: np.ndarray, pr: np.ndarray) -> float:
     """The residual's variance × its correlation time (s·(m/s²)²): what one second of accepted rows is
     worth is M/this. Floored at k·1e-6 (exact data: the floor, not the ratio of two vanishing numbers)."""
     return float(max(statistical_correlation_s(st, pr) * residual_variance(st), pr[L.P_K] * 1e-6))
 
 
-@njit()
+@kernel_jit
 def rows_least_squares(st: np.ndarray, pr: np.ndarray) -> tuple[float, float]:
     """(p2, c): the least-squares solution of the mass estimator's rows so far (M_s⁻¹N_s, or N_m/M_m
     without the intercept); the estimator's own values while that is singular."""
@@ -118,7 +118,7 @@ def rows_least_squares(st: np.ndarray, pr: np.ndarray) -> tuple[float, float]:
     return st[L.S_THM], 0.0
 
 
-@njit()
+@kernel_jit
 def prior_weight(st: np.ndarray, pr: np.ndarray, lrv: float) -> float:
     """The in-series mass's prior (the initial or restored mass and spread) as a pseudo-row on the slope,
     in the units of the rows' sums M_s: its information 1/σ_p2² is the data's M/(λ·LRV) for M = λ·LRV/σ_p2²
@@ -129,7 +129,7 @@ def prior_weight(st: np.ndarray, pr: np.ndarray, lrv: float) -> float:
     return float(lam * lrv / (sp2 * sp2)) if sp2 > 0.0 else 0.0
 
 
-@njit()
+@kernel_jit
 def posterior_slope(st: np.ndarray, pr: np.ndarray, p0: float) -> float:
     """p2 of the rows with the prior's pseudo-row ``p0`` (prior_weight): the value the PEA converges to, the
     posterior mean; the estimator's own value while the rows' regressor is singular."""
@@ -144,7 +144,7 @@ def posterior_slope(st: np.ndarray, pr: np.ndarray, p0: float) -> float:
     return float((st[L.S_NM] + p0 * st[L.S_PRIOR_P2]) / mm) if mm > 0.0 else float(st[L.S_THM])
 
 
-@njit()
+@kernel_jit
 def score_batch_means(st: np.ndarray, pr: np.ndarray, uf: float, res_sum: float) -> None:
     """Batch means of the mass rows' score g = φ·(r0 + w²·r1), φ = [u_f, 1], on accepted ticks: the
     low-pass of g over RES_WINDOW_S and the covariance of that low-pass ([00, 01, 11])."""
@@ -157,7 +157,7 @@ def score_batch_means(st: np.ndarray, pr: np.ndarray, uf: float, res_sum: float)
         st[L.S_G_COV + i] += g1 * (prod - st[L.S_G_COV + i])
 
 
-@njit()
+@kernel_jit
 def slope_variance_hac(st: np.ndarray, pr: np.ndarray) -> float:
     """Variance of the slope p2 by the sandwich M⁻¹·S·M⁻¹ with S the score's long-run covariance from its
     batch means (score_batch_means): the slope's error is M⁻¹ times the average score over the memory
@@ -173,7 +173,7 @@ def slope_variance_hac(st: np.ndarray, pr: np.ndarray) -> float:
     return float(lam * RES_WINDOW_S * w * sandwich)
 
 
-@njit()
+@kernel_jit
 def slope_sandwich(st: np.ndarray, pr: np.ndarray, s00: float, s01: float, s11: float) -> float:
     """(M⁻¹ S M⁻¹)_00 for a score covariance S = [[s00, s01], [s01, s11]] on the rows [u_f, 1]
     (S_00/M² without the intercept): how a score's covariance reaches the slope. 0 while M is singular."""
@@ -187,7 +187,7 @@ def slope_sandwich(st: np.ndarray, pr: np.ndarray, s00: float, s01: float, s11: 
     return float(s00 / (st[L.S_MM] * st[L.S_MM]))
 
 
-@njit()
+@kernel_jit
 def _kinematic_share(pr: np.ndarray, fused: bool) -> float:
     """Share of the kinematic (accelerometer) row in the in-series gradient estimator on clean data."""
     if not fused:
@@ -196,7 +196,7 @@ def _kinematic_share(pr: np.ndarray, fused: bool) -> float:
     return float(ww / (pr[L.P_SFW] ** 2 + ww))
 
 
-@njit()
+@kernel_jit
 def accumulate_sensitivity(st: np.ndarray, pr: np.ndarray, uf: float, kappa: float, fused: bool) -> None:
     """One accepted tick of D_j (module docstring), alongside the mass estimator's regressor."""
     am = pr[L.P_AFF_SM]
@@ -216,7 +216,7 @@ def accumulate_sensitivity(st: np.ndarray, pr: np.ndarray, uf: float, kappa: flo
         st[L.S_SENS + 2 * j + 1] = am * st[L.S_SENS + 2 * j + 1] + g1 * dr
 
 
-@njit()
+@kernel_jit
 def accumulate_drift(st: np.ndarray, pr: np.ndarray, uf: float) -> None:
     """One accepted tick of the drift's score covariance S (module docstring): the earlier rows' sum q,
     forgotten like M_s and decorrelated over the time since the last accepted row, and S ← am²·S + cross
@@ -237,7 +237,7 @@ def accumulate_drift(st: np.ndarray, pr: np.ndarray, uf: float) -> None:
     st[L.S_DRIFT_T] = t
 
 
-@njit()
+@kernel_jit
 def drift_slope_variance(st: np.ndarray, pr: np.ndarray) -> float:
     """Variance of p2 from the accelerometer bias's wander (module docstring); 0 without fusion or data."""
     if not pr[L.P_FUSION] > 0.5:
@@ -248,7 +248,7 @@ def drift_slope_variance(st: np.ndarray, pr: np.ndarray) -> float:
     return float(max(quad, 0.0) * (dr * pr[L.P_DRIFT_SD]) ** 2)
 
 
-@njit()
+@kernel_jit
 def _slope_shift(st: np.ndarray, pr: np.ndarray, j: int) -> float:
     """δp2 per unit of error j: (M_s⁻¹ D_j)[0] with the intercept, D_j[0]/M_m without; 0 without data."""
     d0 = st[L.S_SENS + 2 * j]
@@ -263,7 +263,7 @@ def _slope_shift(st: np.ndarray, pr: np.ndarray, j: int) -> float:
     return float(d0 / st[L.S_MM])
 
 
-@njit()
+@kernel_jit
 def mass_systematic_rel(st: np.ndarray, pr: np.ndarray) -> float:
     """σ_sys/m of the data-driven mass (before weighting by the data's share)."""
     p2 = st[L.S_THM]
@@ -275,7 +275,7 @@ def mass_systematic_rel(st: np.ndarray, pr: np.ndarray) -> float:
     return math.sqrt(total) if math.isfinite(total) else 0.0
 
 
-@njit()
+@kernel_jit
 def gradient_systematic_pct(st: np.ndarray, pr: np.ndarray, mass: float, mass_rel: float) -> float:
     """σ of the gradient (% grade) from the accelerometer bias and the mass error (σ/m = ``mass_rel``)
     through the force row."""

@@ -278,7 +278,7 @@ def test_mf4_records_reader_equals_asammdf(drives: dict[str, Path]) -> None:
     ours = read_mf4_columns(log)
     ref = _read_with_asammdf(log)
     assert ours is not None and ref is not None and len(ours) == len(ref) > 1000
-    assert read_records(read_whole(log)).records.dtype["DataBytes"].shape == (8,)
+    assert read_records(read_whole(log)).fields["DataBytes"].shape[1] == 8
     for name in ("t_s", "can_id", "is_extended", "is_error", "is_remote", "length"):
         assert np.array_equal(getattr(ours, name), getattr(ref, name)), name
     present = np.arange(8)[None, :] < ours.length[:, None]
@@ -289,6 +289,36 @@ def test_mf4_records_reader_equals_asammdf(drives: dict[str, Path]) -> None:
     assert [e["reason"] for e in logs if e["event"] == "mf4_columns_asammdf"] == [
         e["reason"] for e in logs if "another data group with records" in e.get("reason", "")
     ] != []
+
+
+def test_mf4_records_widened_by_a_later_fd_block(tmp_path: Path) -> None:
+    """Blocks are read one at a time with 8-byte payloads until a block holds longer CAN FD frames: the
+    payload array is widened then, the rows before kept (asammdf's columns, frame for frame)."""
+    from estimatord.io.mf4_columns import _read_with_asammdf, read_mf4_columns
+
+    rng = np.random.default_rng(3)
+    frames = [
+        can.Message(timestamp=1.7e9 + k * 1e-3, arbitration_id=0x100 + k % 7, is_extended_id=False,
+                    data=rng.integers(0, 256, 8, dtype=np.uint8).tobytes())
+        for k in range(120_000)  # several of the writer's blocks
+    ]
+    frames += [
+        can.Message(timestamp=1.7e9 + 120 + k * 1e-3, arbitration_id=0x200, is_extended_id=False, is_fd=True,
+                    data=rng.integers(0, 256, (12, 64)[k % 2], dtype=np.uint8).tobytes())
+        for k in range(50)
+    ]
+    log = tmp_path / "late_fd.mf4"
+    write_log(log, frames)
+    ours, ref = read_mf4_columns(log), _read_with_asammdf(log)
+    assert ours is not None and ref is not None and len(ours) == len(ref) == len(frames)
+    assert ours.data.shape[1] == 64 and int(ours.length.max()) == 64
+    for name in ("t_s", "can_id", "is_extended", "length"):
+        assert np.array_equal(getattr(ours, name), getattr(ref, name)), name
+    present = np.arange(64)[None, :] < ours.length[:, None]
+    assert np.array_equal(np.where(present, ours.data, 0), np.where(present, ref.data[:, :64], 0))
+    assert [bytes(ours.data[k, : ours.length[k]]) for k in (0, 119_999, 120_001)] == [
+        bytes(frames[k].data) for k in (0, 119_999, 120_001)
+    ]
 
 
 def test_uncompressed_mf4_records_and_damage(config: Config, drives: dict[str, Path], tmp_path: Path) -> None:

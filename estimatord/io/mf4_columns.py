@@ -83,20 +83,28 @@ def _columns(mdf: Any) -> FrameColumns | None:
 
 
 def _columns_from_records(got: Records) -> FrameColumns:
-    """The checked records as columns, with mf4_raw's ``RawMf4.frames`` numbers (python-can's MF4Reader's)."""
-    rec = got.records
-    n = len(rec)
-    names = rec.dtype.names or ()
+    """The checked records as columns, with mf4_raw's ``RawMf4.frames`` numbers (python-can's MF4Reader's).
+    The record fields' own arrays become the columns where their type is the column's (time and ID made
+    in place): on a worker's first file every further array is fresh memory to fault in."""
+    rec = got.fields
+    n = len(rec["time"])
     cols = empty_columns(0, "mf4")
-    cols.t_s = rec["time"].astype(np.float64) + got.start_s
-    cols.can_id = (rec["ID"].astype(np.uint64) & 0x1FFFFFFF).astype(np.uint32)
-    cols.is_extended = rec["IDE"].astype(bool) if "IDE" in names else np.ones(n, dtype=bool)
+    cols.t_s = _in_place(rec["time"], np.float64)
+    cols.t_s += got.start_s
+    cols.can_id = _in_place(rec["ID"], np.uint32, casting="unsafe")  # the masked ID fits 29 bits
+    cols.can_id &= 0x1FFFFFFF
+    cols.is_extended = rec["IDE"].astype(bool) if "IDE" in rec else np.ones(n, dtype=bool)
     cols.is_error = np.zeros(n, dtype=bool)
     cols.is_remote = np.zeros(n, dtype=bool)
     cols.length = rec["DataLength"].astype(np.int16)
-    cols.data = rec["DataBytes"]  # a view, as wide as the longest data length (8 for classic CAN)
+    cols.data = rec["DataBytes"]  # as wide as the longest data length (8 for classic CAN)
     cols.position_of = lambda frame: f"frame {frame + 1}"  # LogReader's: frames yielded so far
     return cols
+
+
+def _in_place(field: np.ndarray, dtype: type, casting: str = "same_kind") -> np.ndarray:
+    """``field`` itself when it is of ``dtype``, else a copy converted to it."""
+    return field if field.dtype == dtype else field.astype(dtype, casting=casting)  # type: ignore[call-overload]
 
 
 def read_mf4_columns(path: Path) -> FrameColumns | None:

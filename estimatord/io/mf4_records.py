@@ -27,6 +27,7 @@ from typing import Final
 
 import numpy as np
 
+from estimatord.io.frame_columns import CLASSIC_PAYLOAD
 from estimatord.io.inflate import INFLATE_ERRORS, inflate
 from estimatord.io.mf4_blocks import Blocks, Layout, RawUnreadable, block_chain, find_group, start_time_s
 from estimatord.io.mf4_raw import _first_damage
@@ -46,9 +47,10 @@ class RawDamaged(RawUnreadable):
 
 @dataclass
 class Records:
-    """The CAN_DataFrame group's records, checked: a structured array of the fields read, the start time."""
+    """The CAN_DataFrame group's records, checked: one array per field read (``DataBytes``: [records,
+    width]), the start time."""
 
-    records: np.ndarray
+    fields: dict[str, np.ndarray]
     start_s: float
 
 
@@ -95,18 +97,39 @@ def _field_dtype(layout: Layout, width: int) -> tuple[np.dtype, list[tuple[str, 
     return compact, kept
 
 
-def _copy_fields(rows: np.ndarray, out: np.ndarray, at: int, kept: list[tuple[str, int, np.dtype]]) -> None:
-    """The kept fields of one block's ``rows`` into ``out[at:]`` (each field's bytes made contiguous)."""
+def _copy_fields(rows: np.ndarray, out: dict[str, np.ndarray], at: int,
+                 kept: list[tuple[str, int, np.dtype]]) -> None:
+    """The kept fields of one block's ``rows`` into their arrays at ``at``: one copy of each field's bytes."""
     n = len(rows)
     for name, off, typ in kept:
-        raw = np.ascontiguousarray(rows[:, off : off + typ.itemsize])
-        out[name][at : at + n] = raw.view(typ.base).reshape((n, *typ.shape))
+        out[name][at : at + n].view(np.uint8).reshape(n, typ.itemsize)[:] = rows[:, off : off + typ.itemsize]
 
 
-def _widest(pieces: list[np.ndarray], layout: Layout) -> int:
+def _field_arrays(n: int, kept: list[tuple[str, int, np.dtype]]) -> dict[str, np.ndarray]:
+    return {name: np.empty((n, *typ.shape), dtype=typ.base) for name, _off, typ in kept}
+
+
+def _widest(rows: np.ndarray, layout: Layout) -> int:
     shift = np.dtype(layout.id_type).itemsize if layout.id_type is not None else 0
     off = next(o for n, o, _t in layout.fields if n == "DataLength") + shift
-    return max((int(rows[:, off].max()) for rows in pieces if len(rows)), default=0)
+    return int(rows[:, off].max()) if len(rows) else 0
+
+
+def _block_records(blocks: Blocks, kind: bytes, addr: int, size: int) -> int:
+    """How many records a block holds, from its header (checked when the block is read)."""
+    got = blocks.at(addr, kind)
+    assert got is not None
+    _addr, _links, data, end = got
+    if kind == b"##DT" or data + _DZ.size > end:
+        return (end - data) // size
+    return int(_DZ.unpack_from(blocks.buf, data)[4]) // size
+
+
+def _widened(payload: np.ndarray, filled: int, width: int) -> np.ndarray:
+    """``payload`` ``width`` wide, its first ``filled`` rows kept (a block of longer CAN FD frames came)."""
+    wider = np.empty((len(payload), width), dtype=np.uint8)
+    wider[:filled, : payload.shape[1]] = payload[:filled]
+    return wider
 
 
 def _only_group_with_records(blocks: Blocks, data_link: int) -> None:
@@ -142,26 +165,49 @@ def read_records(buf: bytes | bytearray) -> Records:
     _only_group_with_records(blocks, group.data_link)
     layout = group.layout
     spans = block_chain(blocks, group.data_link, (b"##DT", b"##DZ"))
-    pieces = [_block_rows(blocks, kind, addr, layout.size) for kind, addr in spans]
-    n = sum(len(p) for p in pieces)
+    n = sum(_block_records(blocks, kind, addr, layout.size) for kind, addr in spans)
     if group.cycles and n != group.cycles:
         raise RawUnreadable(f"the data holds {n} of {group.cycles} records")
-    compact, kept = _field_dtype(layout, max(_widest(pieces, layout), 8))
-    records = np.empty(n, dtype=compact)
+    # One block inflated and copied at a time: its inflated bytes are freed before the next block's are
+    # made, which then reuse that memory (fleet/allocator.py) instead of first touches of fresh pages for
+    # the whole file's records (145 MB an hour, five times the fields copied out).
+    # Each field into an array of its own, as the columns want it: no structured array between.
+    width = CLASSIC_PAYLOAD
+    compact, kept = _field_dtype(layout, width)
+    fields = _field_arrays(n, kept)
+    stored = next(np.dtype(t).itemsize for name, _o, t in layout.fields if name == "DataBytes")
     at = 0
-    for rows in pieces:
-        _copy_fields(rows, records, at, kept)
+    for kind, addr in spans:
+        rows = _block_rows(blocks, kind, addr, layout.size)
+        if at + len(rows) > n:
+            raise RawUnreadable(f"the block at byte {addr} holds more records than its header says")
+        widest = min(_widest(rows, layout), stored)
+        if widest > width:
+            width = widest
+            fields["DataBytes"] = _widened(fields["DataBytes"], at, width)
+            compact, kept = _field_dtype(layout, width)
+        _copy_fields(rows, fields, at, kept)
         at += len(rows)
+        del rows
+    if at != n:
+        raise RawUnreadable(f"the blocks hold {at} records, their headers {n}")
     if all(kind == b"##DT" for kind, _addr in spans):
-        _check(records, layout)
-    return Records(records, start_s)
+        _check(fields, compact, layout)
+    return Records(fields, start_s)
 
 
-def _check(records: np.ndarray, layout: Layout, chunk: int = _CHECK_CHUNK) -> None:
-    """mf4_raw's checks, a chunk of records at a time (small temporaries; each chunk starts with the last
-    record of the one before, so the checks of a record against the one before see every pair)."""
-    for start in range(0, len(records), chunk):
+def _check(fields: dict[str, np.ndarray], compact: np.dtype, layout: Layout,
+           chunk: int = _CHECK_CHUNK) -> None:
+    """mf4_raw's checks, a chunk of records at a time, each chunk's records gathered from the fields (small
+    temporaries; each chunk starts with the last record of the one before, so the checks of a record against
+    the one before see every pair)."""
+    n = len(fields["time"])
+    for start in range(0, n, chunk):
         first = max(start - 1, 0)
-        damage = _first_damage(records[first : start + chunk], layout)
+        end = min(start + chunk, n)
+        records = np.empty(end - first, dtype=compact)
+        for name, column in fields.items():
+            records[name] = column[first:end]
+        damage = _first_damage(records, layout)
         if damage is not None:
             raise RawDamaged(f"record {first + damage[0]} is implausible ({damage[1]})")

@@ -36,3 +36,17 @@ def test_damaged_stream_raises_an_inflate_error() -> None:
     data[len(data) // 2 :] = bytes(len(data) - len(data) // 2)  # the second half zeroed
     with pytest.raises(inf.INFLATE_ERRORS):
         inf.inflate(bytes(data))
+
+
+def test_zlib_fallback_is_logged_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Without ISA-L zlib inflates the same bytes, and the first inflate says so (not a silent fallback)."""
+    from structlog.testing import capture_logs
+
+    monkeypatch.setattr(inf, "_impl", zlib)
+    monkeypatch.setattr(inf, "_told", [])
+    data = _stream()
+    with capture_logs() as logs:
+        assert inf.inflate(data) == zlib.decompress(data)
+        assert inf.inflate_prefix(data) == zlib.decompress(data)
+    told = [e for e in logs if e["event"] == "inflate_zlib"]
+    assert len(told) == 1 and "isal" in told[0]["reason"]

@@ -152,6 +152,8 @@ class ReferenceEstimator:
         self.p2_lo, self.p2_hi = self.fref / v.mass_max_kg, self.fref / v.mass_min_kg
         self.k = e.filter_time_constant_s
         self.a = math.exp(-self.h / self.k)
+        self.k_grad = e.gradient_filter_time_constant_s  # the gradient estimator's own input filters
+        self.a_grad = math.exp(-self.h / self.k_grad)
         self.aff = math.exp(-e.forgetting_per_s * self.h)
         self.fusion = e.use_fusion and self.available[INPUT_INDEX["ax_mps2"]]
         self.bias_on = 1.0 if (e.estimate_accel_bias and self.fusion) else 0.0
@@ -175,6 +177,7 @@ class ReferenceEstimator:
         self.ax_warm_left = 0.0
         self.v_prev = self.u_prev = self.a_prev = self.p1_prev = 0.0
         self.vf = self.uf = self.af = self.p1f = 0.0
+        self.vfg = self.ufg = self.afg = 0.0
         self.cos_th = 1.0
         self.M = [[0.0] * 3 for _ in range(3)]
         self.N = [0.0] * 3
@@ -576,6 +579,7 @@ class ReferenceEstimator:
         self.unc.filter(self.reinit, foh, a)
         if self.reinit:
             self.vf, self.uf, self.p1f = v, u, p1_in
+            self.vfg, self.ufg = v, u
             self.warm_left = e.warmup_s
             self.reinit = False
             self.ax_reinit = True
@@ -584,15 +588,19 @@ class ReferenceEstimator:
             self.vf = foh(self.vf, self.v_prev, v, a, k, h)
             self.uf = foh(self.uf, self.u_prev, u, a, k, h)
             self.p1f = foh(self.p1f, self.p1_prev, p1_in, a, k, h)
+            self.vfg = foh(self.vfg, self.v_prev, v, self.a_grad, self.k_grad, h)
+            self.ufg = foh(self.ufg, self.u_prev, u, self.a_grad, self.k_grad, h)
             self.warm_left = max(self.warm_left - h, 0.0)
         self.v_prev, self.u_prev, self.p1_prev = v, u, p1_in
         if ax_ok:
             if self.ax_reinit:
                 self.af = acc
+                self.afg = acc
                 self.ax_warm_left = e.warmup_s
                 self.ax_reinit = False
             else:
                 self.af = foh(self.af, self.a_prev, acc, a, k, h)
+                self.afg = foh(self.afg, self.a_prev, acc, self.a_grad, self.k_grad, h)
                 self.ax_warm_left = max(self.ax_warm_left - h, 0.0)
             self.a_prev = acc
         else:
@@ -601,6 +609,9 @@ class ReferenceEstimator:
         uf = self.uf - meq * kappa
         u_raw = u - meq * kappa
         af = self.af - G * veh.pitch_rad_per_mps2 * kappa
+        kappa_g = (v - self.vfg) / self.k_grad
+        uf_g = self.ufg - meq * kappa_g
+        af_g = self.afg - G * veh.pitch_rad_per_mps2 * kappa_g
         fused = ax_ok and self.ax_warm_left <= 0.0
         warm = self.warm_left <= 0.0
         regress = warm and abs(v) >= 1.0
@@ -672,7 +683,7 @@ class ReferenceEstimator:
             fw2 = (0.0 if corrupting else e.series_force_row_weight**2) if fused else 1.0
             self.mg = self.ag * self.mg + (1.0 - self.ag) * (fw2 + ww)
             self.ng = self.ag * self.ng + (1.0 - self.ag) * (
-                -fw2 * (kappa - uf * p2_fix) - ww * (kappa - af + beta_s)
+                -fw2 * (kappa_g - uf_g * p2_fix) - ww * (kappa_g - af_g + beta_s)
             )
             self.thg = _clamp(self.scalar_update(self.thg, self.mg, self.ng), self.p1_lo, self.p1_hi)
             if not fused:
@@ -805,7 +816,7 @@ class ReferenceEstimator:
             kk = p / (p + o.gradient_measurement_noise_pct2)
             self.kg += kk * (gp - self.kg)
             self.kgp = (1.0 - kk) * p
-            self.kg_rate += min(1.0, h / (k + 1.0 / e.series_gradient_forgetting_per_s)) * (
+            self.kg_rate += min(1.0, h / (self.k_grad + 1.0 / e.series_gradient_forgetting_per_s)) * (
                 (self.kg - self.kg_prev) / h - self.kg_rate)
             self.kg_prev = self.kg
         sys_rel = self.unc.mass_sys_rel(self.ms, self.mm, self.thm, e.series_mass_intercept)
@@ -814,9 +825,9 @@ class ReferenceEstimator:
         mstd = math.sqrt(mstd * mstd + sys_std * sys_std)
         mass = _clamp(mass, veh.mass_min_kg, veh.mass_max_kg)
         grad = _clamp(self.kg, -veh.max_gradient_pct, veh.max_gradient_pct)
-        kap_now = (self.v_prev - self.vf) / k
-        g_sys = self.unc.gradient_sys(self.fusion, mass, mstd / mass, self.uf, kap_now, fref)
-        g_lag = (k + 1.0 / e.series_gradient_forgetting_per_s) * abs(self.kg_rate)
+        kap_now = (self.v_prev - self.vfg) / self.k_grad
+        g_sys = self.unc.gradient_sys(self.fusion, mass, mstd / mass, self.ufg, kap_now, fref)
+        g_lag = (self.k_grad + 1.0 / e.series_gradient_forgetting_per_s) * abs(self.kg_rate)
         gstd = math.sqrt(self.kgp + g_sys * g_sys + g_lag * g_lag)
         if self.fault_left > 0.0:
             ms = EstimateStatus.FAULT

@@ -54,6 +54,7 @@ def _nonneg(hi: float) -> Range:
 ESTIMATOR_RANGES: Final[Mapping[str, Range]] = {
     "rate_hz": Range(1.0, 1000.0),  # h = 1/rate
     "filter_time_constant_s": Range(0.005, 10.0),  # κ = (v - v_f)/k, exp(-h/k)
+    "gradient_filter_time_constant_s": Range(0.005, 10.0),  # the gradient path's own k
     "forgetting_per_s": Range(1e-3, 100.0),  # the output filter counts k_FF·h samples per tick
     "scale_accel_mps2": Range(0.01, 100.0),  # F_ref = m·this: the scaled inverse mass and its bounds
     "accel_weight": _nonneg(100.0),

@@ -28,7 +28,7 @@ from .output import ST_FAULT
 from .route import method_route
 from .tick_estimate import estimators
 from .tick_output import output
-from .tick_signals import filters, forces, hold_invalid, read_inputs, regressor, supervision
+from .tick_signals import filters, forces, gradient_rows, hold_invalid, read_inputs, regressor, supervision
 
 
 @kernel_jit
@@ -151,7 +151,9 @@ def step(st: np.ndarray, pr: np.ndarray, x: np.ndarray, out: np.ndarray, work: n
     kappa, uf, u_raw, af, fused, warm, regress = filters(st, pr, v, u, meq, ax_ok, acc)
     cond = regressor(st, pr, kappa, uf, af, fused, regress)
     reasons, washed = supervision(st, pr, x, v, f_pt, cond, uf, fused, warm, regress)
-    reasons, ok = estimators(st, pr, route, v, u_raw, kappa, uf, af, fused, regress, reasons, washed, work)
+    grad_rows = gradient_rows(st, pr, meq)
+    reasons, ok = estimators(st, pr, route, v, u_raw, kappa, uf, af, grad_rows, fused, regress, reasons,
+                             washed, work)
     if not output(st, pr, route, out, reasons, ok, warm, regress, cond):
         _fault_reset(st, pr)
         for i in range(L.N_OUT):

@@ -88,6 +88,8 @@ P_FREF: Final = _np()  # eq. 24 scaling force
 # filters and PEA
 P_AF: Final = _np()  # exp(-dt/k)
 P_K: Final = _np()  # k of eq. 12
+P_AFG: Final = _np()  # exp(-dt/k_g): the gradient path's own input filter
+P_KG: Final = _np()  # k_g, the gradient path's eq. 12 filter constant
 P_AFF: Final = _np()  # exp(-k_FF dt)
 P_FUSION: Final = _np()
 P_WACC: Final = _np()
@@ -176,6 +178,10 @@ S_VF: Final = _ns()
 S_UF: Final = _ns()
 S_AF: Final = _ns()
 S_P1F: Final = _ns()
+# The gradient path's own input filters (k_g): speed, force, accelerometer.
+S_VFG: Final = _ns()
+S_UFG: Final = _ns()
+S_AFG: Final = _ns()
 S_COS_TH: Final = _ns()
 # coupled PEA (eq. 9-11, 20)
 S_M: Final = _ns(9)

@@ -76,6 +76,8 @@ def _pack_pea(pr: np.ndarray, est: EstimatorSettings, fusion_mapped: bool) -> No
     k = est.filter_time_constant_s
     pr[L.P_AF] = math.exp(-h / k)
     pr[L.P_K] = k
+    pr[L.P_AFG] = math.exp(-h / est.gradient_filter_time_constant_s)
+    pr[L.P_KG] = est.gradient_filter_time_constant_s
     pr[L.P_AFF] = math.exp(-est.forgetting_per_s * h)
     pr[L.P_FUSION] = 1.0 if (est.use_fusion and fusion_mapped) else 0.0
     pr[L.P_WACC] = est.accel_weight
@@ -99,8 +101,8 @@ def _pack_series_and_baselines(pr: np.ndarray, est: EstimatorSettings) -> None:
     """In-series estimators (III-B) and the baselines (appendix B, C; Vahidi)."""
     h = pr[L.P_DT]
     pr[L.P_AFF_SG] = math.exp(-est.series_gradient_forgetting_per_s * h)
-    # eq. 12's filter and the in-series gradient estimator's memory: how far the gradient trails the road
-    pr[L.P_GRAD_LAG] = est.filter_time_constant_s + 1.0 / est.series_gradient_forgetting_per_s
+    # the gradient path's eq. 12 filter and its estimator's memory: how far the gradient trails the road
+    pr[L.P_GRAD_LAG] = est.gradient_filter_time_constant_s + 1.0 / est.series_gradient_forgetting_per_s
     pr[L.P_AFF_SM] = math.exp(-est.series_mass_forgetting_per_s * h)
     # Only III-A (pea) runs the output filter: its source, the coupled PEA, decorrelates over 1/k_FF.
     pr[L.P_K_MASS_DECORR] = est.forgetting_per_s

@@ -204,9 +204,11 @@ def _series_mass(
 @kernel_jit
 def estimators(
     st: np.ndarray, pr: np.ndarray, route: MethodRoute, v: float, u_raw: float, kappa: float, uf: float,
-    af: float, fused: bool, regress: bool, reasons: int, washed: bool, work: np.ndarray,
+    af: float, grad_rows: tuple[float, float, float], fused: bool, regress: bool, reasons: int, washed: bool,
+    work: np.ndarray,
 ) -> tuple[int, bool]:
-    """Estimator stage: every estimator's tick. Returns (reasons, ok), ``ok``: the mass may adapt now."""
+    """Estimator stage: every estimator's tick. Returns (reasons, ok), ``ok``: the mass may adapt now.
+    ``grad_rows``: (κ, u_f, accelerometer row) through the gradient path's own filters (tick_signals)."""
     beta = st[L.S_TH + 2]  # the bias before this tick's update feeds the in-series rows
     converged = _coupled_pea(st, pr, v, u_raw, regress, work)
     ok = reasons == 0 and regress
@@ -225,7 +227,8 @@ def estimators(
     if regress:
         beta_s = beta if fused else 0.0
         clean_force = (reasons & CORRUPTING) == 0
-        _series_gradient(st, pr, kappa, uf, af, beta_s, fused, clean_force, p2_fix)
+        kappa_g, uf_g, af_g = grad_rows
+        _series_gradient(st, pr, kappa_g, uf_g, af_g, beta_s, fused, clean_force, p2_fix)
         if ok:
             _series_mass(st, pr, kappa, uf, af, beta_s, fused, work)
         # Baselines (appendix B, C; Vahidi): only the one that is the method (nothing else reads their

@@ -92,6 +92,8 @@ def _speed_force_filters(st: np.ndarray, pr: np.ndarray, v: float, u: float) -> 
     if st[L.S_REINIT] > 0.5:
         st[L.S_VF] = v
         st[L.S_UF] = u
+        st[L.S_VFG] = v
+        st[L.S_UFG] = u
         st[L.S_P1F] = p1_in
         st[L.S_WARM] = pr[L.P_WARMUP]
         st[L.S_REINIT] = 0.0
@@ -102,6 +104,8 @@ def _speed_force_filters(st: np.ndarray, pr: np.ndarray, v: float, u: float) -> 
     else:
         st[L.S_VF] = foh(st[L.S_VF], st[L.S_V_PREV], v, a, k, h)
         st[L.S_UF] = foh(st[L.S_UF], st[L.S_U_PREV], u, a, k, h)
+        st[L.S_VFG] = foh(st[L.S_VFG], st[L.S_V_PREV], v, pr[L.P_AFG], pr[L.P_KG], h)
+        st[L.S_UFG] = foh(st[L.S_UFG], st[L.S_U_PREV], u, pr[L.P_AFG], pr[L.P_KG], h)
         st[L.S_P1F] = foh(st[L.S_P1F], st[L.S_P1_PREV], p1_in, a, k, h)
         for j in range(L.N_ERR_FORCE):
             st[L.S_ERR_F + j] = foh(st[L.S_ERR_F + j], st[L.S_ERR_PREV + j], st[L.S_ERR_RAW + j], a, k, h)
@@ -119,10 +123,12 @@ def _accel_filter(st: np.ndarray, pr: np.ndarray, ax_ok: bool, acc: float) -> No
     if ax_ok:
         if st[L.S_AX_REINIT] > 0.5:
             st[L.S_AF] = acc
+            st[L.S_AFG] = acc
             st[L.S_AX_WARM] = pr[L.P_WARMUP]
             st[L.S_AX_REINIT] = 0.0
         else:
             st[L.S_AF] = foh(st[L.S_AF], st[L.S_A_PREV], acc, pr[L.P_AF], pr[L.P_K], pr[L.P_DT])
+            st[L.S_AFG] = foh(st[L.S_AFG], st[L.S_A_PREV], acc, pr[L.P_AFG], pr[L.P_KG], pr[L.P_DT])
             st[L.S_AX_WARM] = max(st[L.S_AX_WARM] - pr[L.P_DT], 0.0)
         st[L.S_A_PREV] = acc
     else:
@@ -148,6 +154,16 @@ def filters(
     warm = st[L.S_WARM] <= 0.0
     regress = warm and abs(v) >= pr[L.P_PEA_MIN_V]
     return kappa, uf, u_raw, af, fused, warm, regress
+
+
+@kernel_jit
+def gradient_rows(st: np.ndarray, pr: np.ndarray, meq: float) -> tuple[float, float, float]:
+    """The in-series gradient estimator's (κ, u_f, accelerometer row) through its own input filters (k_g,
+    eq. 12-14 as :func:`filters`): a shorter k than the mass path's, so the gradient follows a steep ramp."""
+    kappa = (st[L.S_V_PREV] - st[L.S_VFG]) / pr[L.P_KG]
+    uf = st[L.S_UFG] - meq * kappa
+    af = st[L.S_AFG] - G * pr[L.P_PITCH_GAIN] * kappa
+    return kappa, uf, af
 
 
 @kernel_jit

@@ -282,7 +282,7 @@ def gradient_systematic_pct(st: np.ndarray, pr: np.ndarray, mass: float, mass_re
     fk = _kinematic_share(pr, pr[L.P_FUSION] > 0.5)
     bias_pct = 100.0 * fk * pr[L.P_ACC + L.ERR_ACCEL_BIAS] / G
     p2 = pr[L.P_FREF] / mass
-    coupling_pct = 100.0 * (1.0 - fk) * abs(st[L.S_UF]) * p2 * mass_rel / G
-    kappa = (st[L.S_V_PREV] - st[L.S_VF]) / pr[L.P_K]
+    coupling_pct = 100.0 * (1.0 - fk) * abs(st[L.S_UFG]) * p2 * mass_rel / G  # the gradient path's rows
+    kappa = (st[L.S_V_PREV] - st[L.S_VFG]) / pr[L.P_KG]
     pitch_pct = 100.0 * fk * pr[L.P_ACC + L.ERR_PITCH_GAIN] * abs(kappa)
     return math.sqrt(bias_pct * bias_pct + coupling_pct * coupling_pct + pitch_pct * pitch_pct)

@@ -23,6 +23,13 @@ class EstimatorSettings:
     # (paper notes: a second of lag costs tenths of a percent of grade); long enough to keep speed
     # quantisation and noise out of κ = (v - v_f)/k (noise gain 1/k).
     filter_time_constant_s: float = 0.2
+    # k of eq. 12 for the in-series gradient estimator's own rows (III-B): the gradient path's lag is this
+    # plus its memory, and it need not keep the mass path's noise out (the output's gradient filter smooths
+    # it). On the tuning seeds (realistic errors, b = 0) 0.2 -> 0.1 s took Lommel's gradient RMS 1.18 ->
+    # 0.88 % grade (clean 1.00 -> 0.66), all-tarmac 0.69 -> 0.60, the mass figures unchanged; flat and rough
+    # roads a little noisier (motorway 0.43 -> 0.45, unmetalled 0.51 -> 0.57). The mass path keeps k: the
+    # same k = 0.1 there cost the mass its VALID share (all-tarmac 0.46 -> 0.27).
+    gradient_filter_time_constant_s: float = 0.1
     # k_FF of eq. 11b/11c/20 for the coupled PEA (III-A): a memory of 1/k_FF = 1 s, so that the gradient is
     # tracked; the mass is smoothed by the supervised output filter behind it.
     forgetting_per_s: float = 1.0

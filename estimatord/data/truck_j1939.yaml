@@ -86,6 +86,11 @@ vehicle:
 estimator:
   method: pea-series
   rate_hz: 100.0
+  # The car's fast gradient path (16/s, k_g 0.1 s) follows a 20-30 % ramp; a truck's grades (up to 6 %)
+  # change slowly, and the fast path only adds noise: truck tuning seeds 101-103, gradient RMS 0.46-0.49 %
+  # grade with the car's defaults, 0.38-0.43 with these (scripts/bench_truck.py --seeds 101 102 103).
+  series_gradient_forgetting_per_s: 4.0
+  gradient_filter_time_constant_s: 0.2
 
 supervisor: {}
 

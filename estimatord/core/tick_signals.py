@@ -84,7 +84,7 @@ def forces(
 @kernel_jit
 def _speed_force_filters(st: np.ndarray, pr: np.ndarray, v: float, u: float) -> None:
     """Input filters (eq. 12) of speed, force, the force errors' regressors and the in-series gradient,
-    first-order hold, exact."""
+    first-order hold, exact; speed and force also through the gradient path's own k_g (gradient_rows)."""
     h = pr[L.P_DT]
     k = pr[L.P_K]
     a = pr[L.P_AF]

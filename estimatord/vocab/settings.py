@@ -52,11 +52,11 @@ class EstimatorSettings:
     finite_time_epsilon: float = 1e-3  # regularisation ε of the finite-time term: e/(‖e‖+ε), units of M·Θ
     warmup_s: float = 2.0  # filters settle (≈ 6k) before the regressor takes data, after start or a gap
     # In-series structure (III-B): two single-parameter PEAs.
-    # Gradient estimator: a fast memory (tracks the road). Its lag k + 1/λ is what a steep ramp's entry costs:
-    # on the tuning seeds (realistic errors, b = 0) 4/s -> 16/s took Lommel's gradient RMS 1.75 -> 1.18 %
-    # grade (clean 1.60 -> 1.00), all-tarmac 0.92 -> 0.69, the mass figures unchanged (32/s: 1.08 on
-    # Lommel, rough roads a little noisier). The input filter k is the rest of the lag, shared with the mass
-    # path: k = 0.1 s as well gave Lommel 0.80 but cost the mass its VALID share (all-tarmac 0.46 -> 0.27).
+    # Gradient estimator: a fast memory (tracks the road). Its lag k_g + 1/λ is what a steep ramp's entry
+    # costs: on the tuning seeds (realistic errors, b = 0, k_g then the mass path's 0.2 s) 4/s -> 16/s took
+    # Lommel's gradient RMS 1.75 -> 1.18 % grade (clean 1.60 -> 1.00), all-tarmac 0.92 -> 0.69, the mass
+    # figures unchanged (32/s: 1.08 on Lommel, rough roads a little noisier). The rest of the lag is the
+    # gradient path's own input filter, gradient_filter_time_constant_s below.
     series_gradient_forgetting_per_s: float = 16.0
     # Mass estimator: 400 s of *accepted* data. The mass does not change while driving, and a load change
     # at a stop (door, ignition, long stop) clears the memory anyway (pipeline.py): a long memory averages

@@ -53,7 +53,7 @@ class _LimitedLoader(yaml.SafeLoader):
     def _line(self) -> int:
         return int(self.peek_event().start_mark.line) + 1  # type: ignore[no-untyped-call]
 
-    def compose_node(self, parent: Node | None, index: Any) -> Node | None:
+    def compose_node(self, parent: Node | None, index: Any) -> Node:
         if self.check_event(yaml.AliasEvent):
             self._aliases += 1
             if self._aliases > MAX_YAML_ALIASES:

@@ -5,10 +5,11 @@ One asyncio event loop, no busy threads; its clock is the daemon's only time sou
 - :class:`~estimatord.io.reconnect.ManagedBus` reads the bus once per wake (the one reader) and hands each
   frame's fields to the :class:`InputDecoder`; it sends without blocking and reconnects.
 - The control task's :class:`~estimatord.ticker.Ticker` (deadlines, no drift, overruns counted) wakes once
-  per output slot (:mod:`estimatord.wakes`) as a timer callback of the loop; each of the wake's ticks runs
-  the :class:`~estimatord.pipeline.TickPipeline` (snapshot, one jitted step, door/ignition feedback, the
-  published :class:`Estimate`) on the frames received by its deadline, and the wake's own tick has the
-  :class:`~estimatord.broadcast.Broadcaster` send each output frame that is due on its own cycle grid.
+  per output slot (:mod:`estimatord.wakes`) as a timer callback of the loop; the wake's ticks, each on the
+  frames received by its deadline, go through the :class:`~estimatord.pipeline.TickPipeline` (snapshots, the
+  jitted kernel over the ticks, door/ignition feedback; :mod:`estimatord.wake_steps`), and the wake's own
+  tick's :class:`Estimate` is what the :class:`~estimatord.broadcast.Broadcaster` sends in each output frame
+  that is due on its own cycle grid.
 - Side tasks (:mod:`estimatord.daemon_monitor`, :mod:`estimatord.persistence`): watchdog pings (only while
   ticks progress), the periodic summary, saving the learned mass every ``state.save_interval_s``.
 
@@ -62,6 +63,7 @@ from estimatord.tick_log import TickLog
 from estimatord.ticker import RingStats, Tick, Ticker
 from estimatord.vocab.estimate import NO_ESTIMATE
 from estimatord.vocab.types import IN_V, N_INPUTS, DaemonState
+from estimatord.wake_steps import WakeSteps
 from estimatord.wakes import ticks_per_wake
 
 
@@ -83,7 +85,7 @@ class Daemon:
         self._compiles_before = core_compiles()  # the kernels' first calls start with the estimator's init
         self.settled: dict[str, int] = {}  # what the end of the warm-up did (settle_after_start)
         self.estimator = self._new_estimator()
-        # One tick (snapshot, step, door/ignition feedback, published estimate): the same object replays logs.
+        # The ticks (snapshot, kernel, door/ignition feedback, published rows): the same object replays logs.
         self.pipeline = TickPipeline(config, estimator=self.estimator, decoder=self.decoder)
         self.dt = float(self.estimator.dt)
         scale = float(self.options.time_scale)
@@ -107,9 +109,7 @@ class Daemon:
         #: Set when READY has been sent (warm-up done, loop about to tick): the demo starts its drive then.
         self.ready_event = asyncio.Event()
         self._stall_file = Path(os.environ[STALL_ENV]) if os.environ.get(STALL_ENV) else None
-        self._tick_fault_file = Path(os.environ[TICK_FAULT_ENV]) if os.environ.get(TICK_FAULT_ENV) else None
         self._lock: InstanceLock | None = None
-        self._tick_log = TickLog(self.log, np.asarray(config.available, dtype=bool))
         self.channel = self.options.channel or config.bus.channel
         self.interface = self.options.interface or config.bus.interface
         custom = self.options.bus_factory is not None
@@ -133,6 +133,10 @@ class Daemon:
         self.broadcaster = Broadcaster(config, packer, self.bus.send, self.frame_faults, scale)
         hold = config.estimator.fault_hold_s / scale
         self.tick_guard = TickGuard(self.estimator, hold, self.frame_faults, self.log)
+        tick_log = TickLog(self.log, np.asarray(config.available, dtype=bool))
+        fault_file = Path(os.environ[TICK_FAULT_ENV]) if os.environ.get(TICK_FAULT_ENV) else None
+        release, absent = self.bus.release, self.absence.update
+        self.steps = WakeSteps(self.pipeline, self.tick_guard, tick_log, release, absent, fault_file)
         self.state = StateKeeper(
             config,
             self.state_path,
@@ -170,10 +174,9 @@ class Daemon:
         """Compile (or load from numba's cache) the jitted step on a throw-away estimator. Returns seconds."""
         t0 = time.perf_counter()
         scratch = self._new_estimator()
-        x = np.full(N_INPUTS, np.nan)
-        scratch.step(x)
-        x[IN_V] = 10.0
-        scratch.step(x)
+        x = np.full((2, N_INPUTS), np.nan)
+        x[1, IN_V] = 10.0
+        scratch.run(x)  # the kernel the wakes step with (wake_steps.py)
         self.broadcaster.probe(NO_ESTIMATE, self._status_health(), 0.0)
         self.settled = settle_after_start()  # start-up done: heap frozen, LLVM's pages given back
         return time.perf_counter() - t0
@@ -318,68 +321,32 @@ class Daemon:
 
     def _wake(self, ticks: list[Tick]) -> bool:
         """One wake: the frames since the last, each tick's inputs from the frames received by its deadline
-        (:mod:`estimatord.wakes`), then the ticks' steps; the wake's own tick (the last) runs at the wake-up
-        time and sends the frames due at its deadline. False once the duration is reached."""
+        (:mod:`estimatord.wakes`), then the ticks' steps (:mod:`estimatord.wake_steps`); the wake's own tick
+        (the last) runs at the wake-up time and sends the frames due at its deadline. False once the duration
+        is reached (the ticks beyond it do not run)."""
         c0 = time.thread_time()
         self.bus.poll(hold=self.per_wake > 1)  # frames since the last wake: decoded now, or held
         last = len(ticks) - 1
         times = [tick.woke if i == last else tick.deadline for i, tick in enumerate(ticks)]
         # All the decoding first, then all the steps: a wake's work grouped by kind stays in the caches.
-        inputs = self._inputs_at(times)
-        go_on = True
-        for i, tick in enumerate(ticks):
-            now, send_at, x = times[i], tick.deadline if i == last else None, inputs[i]
-            try:
-                if isinstance(x, Exception):
-                    raise x
-                self._step(now, send_at, x)
-            except Exception as exc:  # nothing but a signal stops the loop: roll back, FAULT on the bus
-                self._tick_failed(exc, now, send_at)
-            else:
-                self.tick_guard.succeeded()
-            self.ticks_run += 1
-            if self.options.on_tick is not None:
+        inputs = self.steps.inputs_at(times, held=self.per_wake > 1)
+        room = len(ticks) if self._max_ticks is None else self._max_ticks - self.ticks_run
+        n = max(0, min(len(ticks), room))
+        if n:
+            self.estimate = self.steps.run(times[:n], inputs[:n], self.estimate)
+            self.health.restored = self.pipeline.restored
+            self.health.invalid_inputs = self.steps.invalid_inputs
+        self.ticks_run += n
+        if self.options.on_tick is not None:
+            for _ in range(n):
                 self.options.on_tick(self)
-            if self._max_ticks is not None and self.ticks_run >= self._max_ticks:
-                go_on = False
-                break
+        # The health (and the first log line of a new input fault kind) only at the wakes that send.
+        send_at = ticks[last].deadline
+        if n == len(ticks) and self.broadcaster.any_due(send_at):
+            self.broadcaster.send_due(send_at, self.estimate, self._status_health())
         self.cpu.add(time.thread_time() - c0)
         self.monitor.last_tick_at = ticks[-1].woke
-        return go_on
-
-    def _inputs_at(self, times: list[float]) -> list[np.ndarray | Exception]:
-        """Each tick's snapshot (or what raised), the held frames up to its time decoded before it."""
-        out: list[np.ndarray | Exception] = []
-        last = len(times) - 1
-        for i, now in enumerate(times):
-            try:
-                if self.per_wake > 1:
-                    self.bus.release(None if i == last else now, now)
-                out.append(self.decoder.snapshot(now)[0])
-                self.absence.update(now)
-            except Exception as exc:  # a bug must cost this tick (FAULT), not the loop
-                out.append(exc)
-        return out
-
-    def _step(self, now: float, send_at: float | None, inputs: np.ndarray) -> None:
-        if self._tick_fault_file is not None and self._tick_fault_file.exists():
-            raise RuntimeError(f"injected tick fault ({TICK_FAULT_ENV})")
-        result = self.pipeline.tick(now, inputs)
-        self.estimate = self.tick_guard.published(result.estimate, now)
-        self.health.restored = self.pipeline.restored
-        self.health.invalid_inputs = self._tick_log.track(
-            result.inputs, self.estimate, result.events, result.bad_inputs
-        )
-        # The health (and the first log line of a new input fault kind) only at the ticks that send.
-        if send_at is not None and self.broadcaster.any_due(send_at):
-            self.broadcaster.send_due(send_at, self.estimate, self._status_health())
-
-    def _tick_failed(self, exc: Exception, now: float, send_at: float | None) -> None:
-        """Estimator back to its last good state; FAULT (no value) on the bus in the wake's due frames."""
-        self.tick_guard.failed(exc, now)
-        self.estimate = self.tick_guard.published(self.estimate, now)
-        if send_at is not None:
-            self.broadcaster.send_due(send_at, self.estimate, self._status_health())
+        return self._max_ticks is None or self.ticks_run < self._max_ticks
 
     def _status_health(self) -> StatusHealth:
         return self.monitor.status_health()

@@ -7,15 +7,18 @@ estimator: a door opened at standstill, the ignition switched on or, where no do
 (``Estimator.restore`` with the current value, spread widened by the core), and the "restored" flag of the
 mass frame clears after :data:`RESTORE_CONFIRM_S` of unpaused adaptation.
 
-:meth:`TickPipeline.tick` is that tick, one call per tick (the daemon). :meth:`TickPipeline.replay` runs the
-same pipeline over recorded frames as fast as possible, in segments where the log's time jumps
-(:mod:`estimatord.replay_collector`); the result equals tick-by-tick stepping.
+:meth:`TickPipeline.steps` runs consecutive ticks on their snapshot rows in one kernel call (``step`` and
+``run`` are one kernel: the rows are bit for bit those of tick-by-tick stepping), split after every tick whose
+inputs trigger a restore (:meth:`TickPipeline.load_change_trigger`: the restore needs that tick's row), then
+that bookkeeping row by row: the daemon's wake (:mod:`estimatord.wake_steps`) and the log replay's chunk.
+:meth:`TickPipeline.replay` runs the pipeline over recorded frames as fast as possible, in segments where the
+log's time jumps (:mod:`estimatord.replay_collector`).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Final
 
@@ -23,7 +26,7 @@ import can
 import numpy as np
 
 from estimatord.estimate_out import EstimateBuilder
-from estimatord.vocab.estimate import E_MASS, E_MASS_STATUS, E_MASS_STD, E_REASONS, Estimate
+from estimatord.vocab.estimate import E_MASS, E_MASS_STATUS, E_MASS_STD, E_REASONS
 from estimatord.vocab.types import IN_DOOR_OPEN, IN_IGNITION, IN_V, EstimateStatus
 
 if TYPE_CHECKING:
@@ -56,15 +59,17 @@ class TickEvent:
 
 
 @dataclass
-class TickResult:
-    """One tick: the inputs the estimator saw, the published row and :class:`Estimate`, what changed."""
+class TickBatch:
+    """Consecutive ticks (:meth:`TickPipeline.steps`): the published rows, the flag, what changed."""
 
-    inputs: np.ndarray  # [N_INPUTS] (NaN: stale/invalid); the decoder's reused buffer
-    row: np.ndarray  # [8] ESTIMATE_COLUMNS, statuses as published (a copy)
-    estimate: Estimate
-    events: list[TickEvent]
-    #: [N_INPUTS] bool: mapped inputs without a valid value now (stale or invalid); None: not computed.
-    bad_inputs: np.ndarray | None = None
+    rows: np.ndarray  # [n, 8] ESTIMATE_COLUMNS, statuses as published
+    restored: np.ndarray  # [n] bool: the mass frame's "restored" flag as each tick sends it
+    events: list[tuple[int, TickEvent]]  # (tick within the batch, event)
+
+
+#: Up to this many rows the published statuses are decided row by row in Python (a wake's few ticks: no
+#: jitted call to dispatch); longer batches (the replay's chunks) in one jitted pass. The same rules.
+_ROWS_BY_ROW: Final = 16
 
 
 class TickPipeline:
@@ -128,33 +133,54 @@ class TickPipeline:
         self.estimator.reset()
         self._reset_drive()
 
-    # ------------------------------------------------------------------------------------ live, per tick --
-    def tick(self, now: float, inputs: np.ndarray | None = None) -> TickResult:
-        """One tick at time ``now`` (the loop's clock): the published estimate and what changed. ``inputs``:
-        the decoder's snapshot at ``now``, if taken already."""
-        if inputs is None:
-            inputs, _ages = self.decoder.snapshot(now)
-        row = self.estimator.step(inputs)
-        events: list[TickEvent] = []
-        if self._track_adaptation(row):
-            events.append(TickEvent("restored_confirmed", mass_kg=float(row[E_MASS])))
-        trigger = self._door_ignition_trigger(inputs)
+    # ------------------------------------------------------------------------------- ticks, in batches --
+    def steps(self, xs: np.ndarray) -> TickBatch:
+        """Ticks on the snapshot rows ``xs`` ([n, N_INPUTS], consecutive): the kernel over each run of rows
+        that ends where a row's inputs trigger a restore (:meth:`load_change_trigger`; the restore needs
+        that tick's row, after its step) or at the last row; then, row by row, the adaptation time and the
+        restored flag, as tick-by-tick stepping would have them."""
+        n = xs.shape[0]
+        restored = np.empty(n, dtype=bool)
+        events: list[tuple[int, TickEvent]] = []
+        parts: list[np.ndarray] = []
+        start = 0
+        for i in range(n):
+            trigger = self.load_change_trigger(xs[i])
+            if trigger is None and i < n - 1:
+                continue
+            rows = self.estimator.run(xs[start : i + 1])
+            self._account(rows.tolist(), start, trigger, restored, events)
+            parts.append(rows)
+            start = i + 1
+        rows = parts[0] if len(parts) == 1 else np.concatenate(parts)
+        if n > _ROWS_BY_ROW:
+            return TickBatch(self.builder.decide(rows), restored, events)
+        published = np.array([self.builder.decide_row(r) for r in rows.tolist()]).reshape(n, -1)
+        return TickBatch(published, restored, events)
+
+    def _account(
+        self, core: list[list[float]], start: int, trigger: str | None, restored: np.ndarray,
+        events: list[tuple[int, TickEvent]],
+    ) -> None:
+        """The bookkeeping of the core's rows ``core`` (ticks ``start``.. of the batch), the trigger's
+        restore after the last of them."""
+        for i, row in enumerate(core, start):
+            if self._track_adaptation(row):
+                events.append((i, TickEvent("restored_confirmed", mass_kg=row[E_MASS])))
+            restored[i] = self.restored
         if trigger is not None:
-            ev = self._mass_suspect(trigger, row)
+            ev = self._mass_suspect(trigger, core[-1])
             if ev is not None:
-                events.append(ev)
-        # One row: the builder's scalar path (the same rules as the replay's array path, ~30x cheaper).
-        published = self.builder.decide_row(row.tolist())
-        bad_inputs = self._available & ~np.isfinite(inputs)
-        est = Estimate.from_row(published, self.restored, bool(np.count_nonzero(bad_inputs)))
-        return TickResult(inputs, np.array(published), est, events, bad_inputs)
+                last = start + len(core) - 1
+                events.append((last, ev))
+                restored[last] = self.restored  # this tick's frames are sent after the restore
 
     def inputs_timed_out(self, inputs: np.ndarray) -> np.ndarray:
         """[T] bool: a mapped input is stale or invalid in each snapshot row."""
         bad: np.ndarray = np.any(self._available & ~np.isfinite(np.atleast_2d(inputs)), axis=1)
         return bad
 
-    def _track_adaptation(self, row: np.ndarray) -> bool:
+    def _track_adaptation(self, row: Sequence[float]) -> bool:
         """Count unpaused adaptation time; True when it confirms a restored mass (the flag clears)."""
         if row[E_REASONS] == 0 and row[E_MASS_STATUS] in _ADAPTING:
             self.adapted_this_drive_s += self.dt
@@ -164,7 +190,7 @@ class TickPipeline:
                 return True
         return False
 
-    def _door_ignition_trigger(self, inputs: np.ndarray) -> str | None:
+    def load_change_trigger(self, inputs: np.ndarray) -> str | None:
         """A door opened at standstill, the ignition switched on, or (without a door signal) a standstill
         of ``output.load_change_stop_s``: the payload may have changed."""
         trigger = self._long_stop_trigger(inputs[IN_V])
@@ -195,7 +221,7 @@ class TickPipeline:
         self._standing_s += self.dt
         return "long stop" if before < limit <= self._standing_s else None
 
-    def _mass_suspect(self, trigger: str, row: np.ndarray) -> TickEvent | None:
+    def _mass_suspect(self, trigger: str, row: Sequence[float]) -> TickEvent | None:
         """Make the current mass a prior again (spread widened by the core), flag it restored."""
         mass, std = float(row[E_MASS]), float(row[E_MASS_STD])
         if not (math.isfinite(mass) and math.isfinite(std)):

@@ -164,7 +164,7 @@ class ReplayCollector:
         """Ticks up to the segment's last frame, flushed."""
         while self.next_us <= self.last_us:
             self._tick()
-        self._flush(None)
+        self._flush()
         seg = self.segments[-1]
         seg.ticks = self._rows_done - seg.first_row
 
@@ -173,41 +173,22 @@ class ReplayCollector:
         j = self._nbuf
         self._buf[j] = inputs
         self._nbuf = j + 1
-        trigger = self.pipe._door_ignition_trigger(inputs)
         self.k += 1
         self.next_us = self.k * self.dt_us
-        if trigger is not None:
-            # The restore needs this tick's row: run the batch up to here, then restore, then go on.
-            self._flush(trigger)
-        elif self._nbuf == self.chunk:
-            self._flush(None)
+        if self._nbuf == self.chunk:
+            self._flush()
 
-    def _flush(self, trigger: str | None) -> None:
-        from estimatord.pipeline import TickEvent
-
+    def _flush(self) -> None:
         n = self._nbuf
         if n == 0:
             return
-        pipe = self.pipe
         xs = self._buf[:n].copy()
-        rows = pipe.estimator.run(xs)
-        restored = np.empty(n, dtype=bool)
-        # The restored flag and adaptation time, exactly as tick() tracks them row by row.
-        for i in range(n):
-            if pipe._track_adaptation(rows[i]):
-                self.events.append((self._tick_time(self._tick_k0 + i), TickEvent("restored_confirmed")))
-            restored[i] = pipe.restored
-        if trigger is not None:
-            ev = pipe._mass_suspect(trigger, rows[n - 1])
-            if ev is not None:
-                self.events.append((self._tick_time(self._tick_k0 + n - 1), ev))
-                # The daemon sends the frames of this tick after the restore: the flag shows already.
-                restored[n - 1] = pipe.restored
+        batch = self.pipe.steps(xs)  # the published statuses carry their state from chunk to chunk
+        self.events.extend((self._tick_time(self._tick_k0 + i), ev) for i, ev in batch.events)
         self._t.append(self._tick_time(self._tick_k0 + np.arange(n)))
-        # Published statuses carry state from row to row: decided per chunk, in order, within the drive.
-        self._rows.append(pipe.builder.decide(rows))
+        self._rows.append(batch.rows)
         self._inputs.append(xs)
-        self._restored.append(restored)
+        self._restored.append(batch.restored)
         self._tick_k0 += n
         self._rows_done += n
         self._nbuf = 0

@@ -28,14 +28,8 @@ class TickLog:
         self, inputs: np.ndarray, est: Estimate, events: list[TickEvent], bad_inputs: np.ndarray | None = None
     ) -> tuple[str, ...]:
         """Log what changed; the names of the mapped inputs without a valid value now (``bad_inputs``: that
-        mask when the caller has it already, :attr:`TickResult.bad_inputs`)."""
-        for ev in events:
-            if ev.kind == "restored_confirmed":
-                self.log.info("restored_mass_confirmed", mass_kg=round(est.mass_kg, 1))
-            elif ev.kind == "mass_suspect":
-                self.log.info(
-                    "mass_suspect", reason=ev.reason, mass_kg=round(ev.mass_kg, 1), std_kg=round(ev.std_kg, 1)
-                )
+        mask when the caller has it already, ``~np.isfinite(inputs)`` of the mapped ones)."""
+        self.log_events(events)
         self._statuses(est)
         # Names only when the set changes (a numpy mask per tick is cheap; a Python loop over the inputs not).
         if bad_inputs is None:
@@ -51,6 +45,15 @@ class TickLog:
                 self.log.info("inputs_valid")
             self.invalid_inputs = invalid
         return invalid
+
+    def log_events(self, events: list[TickEvent]) -> None:
+        for ev in events:
+            if ev.kind == "restored_confirmed":
+                self.log.info("restored_mass_confirmed", mass_kg=round(ev.mass_kg, 1))
+            elif ev.kind == "mass_suspect":
+                self.log.info(
+                    "mass_suspect", reason=ev.reason, mass_kg=round(ev.mass_kg, 1), std_kg=round(ev.std_kg, 1)
+                )
 
     def _statuses(self, est: Estimate) -> None:
         statuses = (int(est.mass_status), int(est.gradient_status))

@@ -1,4 +1,4 @@
-"""Issue 13 "a daemon that cannot go quiet": a tick that raises (injected: the estimator's step is replaced
+"""Issue 13 "a daemon that cannot go quiet": a tick that raises (injected: the estimator's kernel is replaced
 by one that raises) puts FAULT on the bus at once, sets the status frame's tick-fault bit, rolls the estimator
 back to its last good state; ticks that keep failing starve the watchdog. In-process daemon, virtual bus,
 virtual clock: nothing here depends on the machine's speed."""
@@ -54,7 +54,7 @@ class WatchdogRecorder(SystemdNotifier):
 
 
 class Injector:
-    """Ticks ``first`` .. ``last`` (inclusive, 1-based; None: to the end) raise in the estimator's step."""
+    """Ticks ``first`` .. ``last`` (inclusive, 1-based; None: to the end) raise in the estimator's kernel."""
 
     def __init__(self, first: int, last: int | None) -> None:
         self.first, self.last = first, last
@@ -66,14 +66,14 @@ class Injector:
         if n == self.first:
             self.state_before = d.estimator.snapshot()
 
-            def boom(_inputs: np.ndarray) -> np.ndarray:
+            def boom(_rows: np.ndarray) -> np.ndarray:
                 self.failed_at.append(asyncio.get_running_loop().time())
                 d.estimator._st[:] = np.nan  # a half-done step leaves garbage behind
                 raise ZeroDivisionError("float division by zero (injected)")
 
-            d.estimator.step = boom
+            d.estimator.run = boom  # the kernel the daemon's wakes step with
         if self.last is not None and n == self.last + 1:
-            del d.estimator.step  # the class's step again
+            del d.estimator.run  # the class's run again
 
 
 def run(cfg: Config, tmp_path: Path, seconds: float, inject: Injector) -> dict[str, Any]:

@@ -224,7 +224,7 @@ def test_tick_stamping_equals_a_receiver_that_drains_once_per_tick(
     config: Config, frames: list[can.Message]
 ) -> None:
     """stamp="tick": the same numbers as a live loop that reads its socket once per tick and stamps the
-    batch with the tick's time (TickPipeline.tick after draining)."""
+    batch with the tick's time (TickPipeline.steps on one tick's snapshot after draining)."""
     fr = frames[:8000]
     res = TickPipeline(config).replay(fr, stamp="tick")
     live = TickPipeline(config)
@@ -235,7 +235,7 @@ def test_tick_stamping_equals_a_receiver_that_drains_once_per_tick(
         while i < len(fr) and round((fr[i].timestamp - t0) * 1e6) <= k * 10_000:
             live.decoder.decode(fr[i], now=k * 0.01)
             i += 1
-        rows.append(live.tick(k * 0.01).row)
+        rows.append(live.steps(live.decoder.snapshot(k * 0.01)[0][None, :]).rows[0])
         k += 1
     assert _equal_nan(res.rows, np.array(rows))
 

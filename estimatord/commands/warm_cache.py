@@ -90,8 +90,8 @@ def _compile_core(config: Any) -> tuple[int, float]:
     est = Estimator(config.vehicle, config.estimator, config.supervisor, config.output, config.available)
     x = np.full((2, N_INPUTS), np.nan)
     x[1, IN_V] = 10.0
-    est.step(x[0])  # the daemon's per-tick kernel
-    EstimateBuilder().decide(est.run(x))  # the batch kernel (replay, bench); the published-status rule
+    est.step(x[0])  # the one-tick kernel (the API's Estimator.step)
+    EstimateBuilder().decide(est.run(x))  # the batch kernel (daemon, replay, bench); the status rule
     return core_compiles(), time.perf_counter() - t0
 
 

@@ -1,6 +1,6 @@
 """One drive segment's snapshots through the estimator, as the frame path's collector does it, by arrays.
 
-:meth:`estimatord.pipeline.TickPipeline._door_ignition_trigger` (a door opened at standstill, the ignition
+:meth:`estimatord.pipeline.TickPipeline.load_change_trigger` (a door opened at standstill, the ignition
 switched on, a long stop) is evaluated for all ticks at once (:func:`triggers`); the batch kernel runs from
 one trigger to the next, the restore (``_mass_suspect``) in between, as
 :meth:`estimatord.replay_collector.ReplayCollector._flush` does; the restored flag and the adaptation time

@@ -188,7 +188,7 @@ async def _virtual_run(
         d = Daemon(config, opts, get_logger("bench"))
         # Time the decoder separately (it runs on the loop, outside the tick).
         decode_t = [0.0, 0]
-        orig = d._on_frame
+        orig = d.bus._on_message  # the virtual bus hands the decoder can.Message objects
 
         def timed(msg: Any, now: float) -> None:
             t = time.perf_counter()

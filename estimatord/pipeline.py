@@ -67,11 +67,6 @@ class TickBatch:
     events: list[tuple[int, TickEvent]]  # (tick within the batch, event)
 
 
-#: Up to this many rows the published statuses are decided row by row in Python (a wake's few ticks: no
-#: jitted call to dispatch); longer batches (the replay's chunks) in one jitted pass. The same rules.
-_ROWS_BY_ROW: Final = 16
-
-
 class TickPipeline:
     """Decoder + estimator + the daemon's feedback bookkeeping. Build from a validated :class:`Config`."""
 
@@ -134,11 +129,14 @@ class TickPipeline:
         self._reset_drive()
 
     # ------------------------------------------------------------------------------- ticks, in batches --
-    def steps(self, xs: np.ndarray) -> TickBatch:
+    def steps(self, xs: np.ndarray, jitted_rules: bool = False) -> TickBatch:
         """Ticks on the snapshot rows ``xs`` ([n, N_INPUTS], consecutive): the kernel over each run of rows
         that ends where a row's inputs trigger a restore (:meth:`load_change_trigger`; the restore needs
         that tick's row, after its step) or at the last row; then, row by row, the adaptation time and the
-        restored flag, as tick-by-tick stepping would have them."""
+        restored flag, as tick-by-tick stepping would have them. The published statuses: row by row in
+        Python (a wake's few rows; the daemon loads no jitted code but the kernel: a second cached function
+        costs ~10 MB of RSS once loaded) or, with ``jitted_rules``, in one jitted pass (the replay's
+        chunks); the same rules."""
         n = xs.shape[0]
         restored = np.empty(n, dtype=bool)
         events: list[tuple[int, TickEvent]] = []
@@ -153,7 +151,7 @@ class TickPipeline:
             parts.append(rows)
             start = i + 1
         rows = parts[0] if len(parts) == 1 else np.concatenate(parts)
-        if n > _ROWS_BY_ROW:
+        if jitted_rules:
             return TickBatch(self.builder.decide(rows), restored, events)
         published = np.array([self.builder.decide_row(r) for r in rows.tolist()]).reshape(n, -1)
         return TickBatch(published, restored, events)

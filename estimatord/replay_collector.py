@@ -183,7 +183,7 @@ class ReplayCollector:
         if n == 0:
             return
         xs = self._buf[:n].copy()
-        batch = self.pipe.steps(xs)  # the published statuses carry their state from chunk to chunk
+        batch = self.pipe.steps(xs, jitted_rules=True)  # the statuses' state carries from chunk to chunk
         self.events.extend((self._tick_time(self._tick_k0 + i), ev) for i, ev in batch.events)
         self._t.append(self._tick_time(self._tick_k0 + np.arange(n)))
         self._rows.append(batch.rows)

@@ -7,6 +7,9 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -136,3 +139,22 @@ def test_the_door_trigger_splits_the_run_at_its_tick(per_wake: int) -> None:
     by_n, by_1 = wakes(batched, sig, per_wake), wakes(single, sig, 1)
     assert all(np.array_equal(v, by_1[k], equal_nan=True) for k, v in by_n.items())
     assert log_b.named("mass_suspect") == log_s.named("mass_suspect") != []
+
+
+def test_a_long_wake_loads_no_jitted_status_rules() -> None:
+    """A wake after a stall can hold up to 100 ticks (the ticker's catch-up at 20x time scale): still decided
+    row by row, so the daemon never loads estimate_rows' jitted pass (~10 MB of RSS once loaded)."""
+    code = (
+        "import sys, numpy as np\n"
+        "from estimatord.config import load_config\n"
+        "from estimatord.pipeline import TickPipeline\n"
+        "from estimatord.vocab.types import N_INPUTS\n"
+        "p = TickPipeline(load_config(None))\n"
+        "b = p.steps(np.full((100, N_INPUTS), np.nan))\n"
+        "assert b.rows.shape == (100, 8), b.rows.shape\n"
+        "print('estimatord.estimate_rows' in sys.modules)\n"
+    )
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+    done = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "False"

@@ -141,19 +141,23 @@ class TickPipeline:
         restored = np.empty(n, dtype=bool)
         events: list[tuple[int, TickEvent]] = []
         parts: list[np.ndarray] = []
+        core_rows: list[list[float]] = []  # the row-by-row rules' input, once the bookkeeping has read them
         start = 0
         for i in range(n):
             trigger = self.load_change_trigger(xs[i])
             if trigger is None and i < n - 1:
                 continue
             rows = self.estimator.run(xs[start : i + 1])
-            self._account(rows.tolist(), start, trigger, restored, events)
+            core = rows.tolist()
+            self._account(core, start, trigger, restored, events)
             parts.append(rows)
+            if not jitted_rules:
+                core_rows.extend(core)
             start = i + 1
-        rows = parts[0] if len(parts) == 1 else np.concatenate(parts)
         if jitted_rules:
+            rows = parts[0] if len(parts) == 1 else np.concatenate(parts)
             return TickBatch(self.builder.decide(rows), restored, events)
-        published = np.array([self.builder.decide_row(r) for r in rows.tolist()]).reshape(n, -1)
+        published = np.array([self.builder.decide_row(r) for r in core_rows]).reshape(n, -1)
         return TickBatch(published, restored, events)
 
     def _account(

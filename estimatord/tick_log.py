@@ -19,21 +19,15 @@ _UNUSABLE = frozenset({EstimateStatus.INVALID, EstimateStatus.FAULT})
 class TickLog:
     def __init__(self, log: Any, available: np.ndarray) -> None:
         self.log = log
-        self._available = available
         self._bad_inputs = np.zeros(len(available), dtype=bool)
         self._last_statuses: tuple[int, int] | None = None
         self.invalid_inputs: tuple[str, ...] = ()
 
-    def track(
-        self, inputs: np.ndarray, est: Estimate, events: list[TickEvent], bad_inputs: np.ndarray | None = None
-    ) -> tuple[str, ...]:
-        """Log what changed; the names of the mapped inputs without a valid value now (``bad_inputs``: that
-        mask when the caller has it already, ``~np.isfinite(inputs)`` of the mapped ones)."""
-        self.log_events(events)
+    def track(self, est: Estimate, bad_inputs: np.ndarray) -> tuple[str, ...]:
+        """Log a change of the published statuses; the names of the mapped inputs without a valid value now
+        (``bad_inputs``: the mapped ones among ``~np.isfinite(inputs)``)."""
         self._statuses(est)
         # Names only when the set changes (a numpy mask per tick is cheap; a Python loop over the inputs not).
-        if bad_inputs is None:
-            bad_inputs = self._available & ~np.isfinite(inputs)
         if bad_inputs.tobytes() == self._bad_inputs.tobytes():  # array_equal costs ~3 µs, this 0.3
             return self.invalid_inputs
         self._bad_inputs = bad_inputs

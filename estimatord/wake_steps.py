@@ -6,8 +6,9 @@ that the load may have changed, so the wake's ticks go through
 :meth:`~estimatord.pipeline.TickPipeline.steps` together: the call the log replay makes per chunk, the
 kernel over the ticks (split only at such a tick, whose restore needs its row), its rows bit for bit those
 of tick-by-tick stepping. Only the wake's own tick, the one that sends, becomes a published
-:class:`Estimate` with its status log. Stepping each tick on its own cost, waking with 5 ticks, ~0.8 % of a
-core of the idle daemon's ~2.6 % (issue 15: per-tick Python work, run with cold caches).
+:class:`Estimate` with its status log. One implementation of the ticks' bookkeeping serves both; the CPU
+share did not change measurably (issue 15: 3.27 % against 3.48 % of a core side by side; a wake's cost is
+its cold caches, README "One wake per output slot").
 
 Ticks that raise in ``steps`` are rolled back together: each counts as failed
 (:class:`~estimatord.tick_guard.TickGuard`), the estimator returns to its state before them, and the wake
@@ -90,7 +91,7 @@ class WakeSteps:
         assert isinstance(x_last, np.ndarray)  # a failed last tick leaves last_row None
         bad = self._available & ~np.isfinite(x_last)
         est = self._guard.published(Estimate.from_row(row, restored, bool(np.count_nonzero(bad))), now)
-        self.invalid_inputs = self._tick_log.track(x_last, est, [], bad)
+        self.invalid_inputs = self._tick_log.track(est, bad)
         return est
 
     def _run(

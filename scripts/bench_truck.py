@@ -8,9 +8,11 @@ the published statuses, and the load-change triggers (the truck maps no door sig
 ``output.load_change_stop_s`` makes the mass a prior again, as the daemon does). Per scenario: mass |error|
 median and p95 (%, 1 Hz, after 300 s of driving), the first VALID mass (minutes after moving off), the share
 of the drive after its first 300 s of driving that is VALID, the coverage (share of VALID time with
-|error| ≤ 2σ) and the worst error while VALID, the gradient RMS (% grade, moving), and for truck-loading the
-estimate after 5 minutes of driving from the +10 t stop against the new truth and the driving time from the
-stop until it is within ±1 t.
+|error| ≤ 2σ; with the drives whose own coverage is ≥ 95 % and the mean and std of error/σ, because a drive's
+systematic errors are nearly constant and a row of three seeds mostly counts how many drew one beyond 2σ:
+``scripts/bench_coverage.py`` says why) and the worst error while VALID, the gradient RMS (% grade,
+moving), and for truck-loading the estimate after 5 minutes of driving from the +10 t stop against the new
+truth and the driving time from the stop until it is within ±1 t.
 
     PYTHONPATH=. python scripts/bench_truck.py [--seeds 201 202 203] [--masses 15000 30000 44000]
         [--torque-scale-error-pct B] [--calibration FILE] [--mass-tolerance-pct P]
@@ -142,6 +144,7 @@ def one_drive(scenario: str, seed: int, mass_kg: float, setup: BenchSetup) -> di
         else math.nan,
         "valid_share": float(is_valid[settled].mean()) if settled.any() else math.nan,
         "valid_ticks": int(is_valid.sum()), "covered_ticks": int((is_valid & covered).sum()),
+        "z": ((out[:, E_MASS] - m_true) / out[:, E_MASS_STD])[is_valid],
         "worst_valid": float(err[is_valid].max()) if is_valid.any() else math.nan,
         "grad_rms": float(np.sqrt(np.mean(g * g))), "load_err_kg": math.nan, "load_within_s": math.nan,
         "load_valid_s": math.nan, "err_load_settled": e_settled,
@@ -170,12 +173,17 @@ def table_row(sc: str, mass_kg: float, rows: list[dict[str, Any]]) -> str:
              for r in rows if math.isfinite(r["load_err_kg"])]
     err2 = np.concatenate([r["err_load_settled"] for r in rows])
     never = sum(1 for t in tv if not math.isfinite(t))
+    zs = [r["z"] for r in rows if len(r["z"])]
+    pooled_z = np.concatenate(zs) if zs else np.full(1, math.nan)
+    mean_z, std_z = float(np.mean(pooled_z)), float(np.std(pooled_z))
+    drives_covered = sum(1 for z in zs if np.mean(np.abs(z) <= 2.0) >= 0.95)
     return (f"| {sc} | {mass_kg / 1000:.0f} | {len(rows)} | {np.median(err):.2f} "
             f"| {np.percentile(err, 95):.2f} | {np.median(err2):.2f} / {np.percentile(err2, 95):.2f} "
             f"| {_nan_stat(np.nanmin, [r['first_tick_min'] for r in rows]):.1f} "
             f"| {_nan_stat(np.nanmedian, tv):.1f} ({_nan_stat(np.nanmax, tv):.1f}; never {never}) "
             f"[{_nan_stat(np.nanmax, [r['err_at_valid'] for r in rows]):.1f}] "
-            f"| {np.mean([r['valid_share'] for r in rows]):.2f} | {cover:.1f} "
+            f"| {np.mean([r['valid_share'] for r in rows]):.2f} "
+            f"| {cover:.1f} ({drives_covered}/{len(zs)}; {mean_z:+.2f} ± {std_z:.2f}) "
             f"| {_nan_stat(np.nanmax, [r['worst_valid'] for r in rows]):.1f} "
             f"| {np.mean([r['grad_rms'] for r in rows]):.2f} | {', '.join(loads) or '-'} |")
 
@@ -210,7 +218,8 @@ def main() -> int:
                        args.without_endurance_inputs, tuple(args.not_applied))
     print("| scenario | mass t | seeds | median % | p95 % | median / p95 % settled after the load change too "
           "| first VALID tick min | first sustained VALID min "
-          "(max; never) [max error then %] | VALID share after 300 s | cover 2σ while VALID % | "
+          "(max; never) [max error then %] | VALID share after 300 s | cover 2σ while VALID % (drives "
+          "≥ 95 %; error/σ while VALID: mean ± std) | "
           "worst error while VALID % | gradient RMS % | "
           "load change: error kg 5 min after (driving s to ±1 t; to sustained VALID) |")
     print("|" + " --- |" * 13)

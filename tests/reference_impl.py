@@ -291,6 +291,20 @@ class ReferenceEstimator:
             return max(p, 0.0) * self.vehicle.brake_gain_n_per_bar, True
         return 0.0, True
 
+    def cornering_drag(self, x: dict[str, float], v: float) -> float:
+        """(m·a_y)²/C_α against the motion, m the mass published at the last tick (core.model)."""
+        c_alpha = self.vehicle.cornering_stiffness_n_per_rad
+        if c_alpha <= 0.0:
+            return 0.0
+        ay = x["ay_mps2"] if self._avail("ay_mps2") else math.nan
+        if not _fin(ay) and self._avail("yaw_rate_rps"):
+            ay = v * x["yaw_rate_rps"]
+        if not _fin(ay) or abs(ay) > 30.0:
+            return 0.0
+        f_y = self.last[0] * ay
+        f = f_y * f_y * (1.0 / c_alpha)
+        return f if v >= 0.0 else -f
+
     def eq_mass(self, x: dict[str, float]) -> float:
         if not self._avail("gear") or not _fin(x["gear"]):
             return 0.0
@@ -567,7 +581,7 @@ class ReferenceEstimator:
         veh = self.vehicle
         cda = 0.5 * veh.air_density_kg_m3 * (veh.drag_coefficient * veh.frontal_area_m2)
         f_drive = f_pt - f_br if v >= 0.0 else f_pt + f_br
-        u = (f_drive - veh.viscous_loss_n_s_m * v - cda * v * abs(v)) / self.fref
+        u = (f_drive - veh.viscous_loss_n_s_m * v - cda * v * abs(v) - self.cornering_drag(x, v)) / self.fref
         avail = {n: self._avail(n) for n in ("drive_force_n", "engine_torque_nm", "gear")}
         self.unc.set_raw(f_pt, self.unc.offset_gain(x, avail), f_drive, self.fref)
         meq = self.eq_mass(x) / self.fref

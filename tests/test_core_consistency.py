@@ -14,7 +14,7 @@ from reference_impl import make_reference
 
 from estimatord.core.estimator import Estimator
 from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
-from estimatord.vocab.types import ESTIMATORS, IN_AX, IN_BRAKE_PRESSURE, IN_V
+from estimatord.vocab.types import ESTIMATORS, IN_AX, IN_AY, IN_BRAKE_PRESSURE, IN_V, IN_YAW_RATE
 
 AVAIL = availability("v_mps", "drive_force_n", "ax_mps2", "brake_pressure_bar")
 
@@ -82,3 +82,21 @@ def test_unsupervised_also_agrees(signals: np.ndarray) -> None:
     e = Estimator(REF_VEHICLE, est, off, OutputSettings(), AVAIL)
     ref = make_reference(REF_VEHICLE, est, off, OutputSettings(), list(AVAIL))
     _close(e.run(signals), np.array([ref.step([float(v) for v in x]) for x in signals]))
+
+
+def test_cornering_drag_agrees(signals: np.ndarray) -> None:
+    """With a cornering stiffness configured and the lateral inputs mapped (a_y lost for a while: the yaw
+    rate stands in), kernel and reference take the same drag off the force; and the drag moves the mass."""
+    avail = AVAIL | availability("ay_mps2", "yaw_rate_rps")
+    sig = signals.copy()
+    t = np.arange(len(sig)) * 0.01
+    sig[:, IN_AY] = 2.5 * np.sin(0.3 * t) ** 2
+    sig[:, IN_YAW_RATE] = sig[:, IN_AY] / np.maximum(sig[:, IN_V], 1.0)
+    sig[3000:3200, IN_AY] = np.nan
+    veh = dataclasses.replace(REF_VEHICLE, cornering_stiffness_n_per_rad=2.0e5)
+    est, sup, out = EstimatorSettings(), SupervisorSettings(), OutputSettings()
+    rows = Estimator(veh, est, sup, out, avail).run(sig)
+    ref = make_reference(veh, est, sup, out, list(avail))
+    _close(rows, np.array([ref.step([float(v) for v in x]) for x in sig]))
+    plain = Estimator(REF_VEHICLE, est, sup, out, avail).run(sig)
+    assert abs(rows[-1, 0] - plain[-1, 0]) > 1.0

@@ -13,6 +13,7 @@ from estimatord.core import layout as L
 from estimatord.core.model import (
     brake_force,
     cond_from_eigs,
+    cornering_resistance,
     eig_sym2,
     eig_sym3,
     grade_pct_from_p1,
@@ -29,11 +30,13 @@ from estimatord.core.model import (
 from estimatord.core.params import pack_params
 from estimatord.vocab.settings import EstimatorSettings, OutputSettings, SupervisorSettings
 from estimatord.vocab.types import (
+    IN_AY,
     IN_BRAKE_PRESSURE,
     IN_BRAKE_TORQUE,
     IN_DRIVE_FORCE,
     IN_ENGINE_TORQUE,
     IN_GEAR,
+    IN_YAW_RATE,
     N_INPUTS,
     G,
 )
@@ -127,6 +130,33 @@ def test_net_force_eq5() -> None:
     cda = 0.5 * v.air_density_kg_m3 * v.drag_coefficient * v.frontal_area_m2
     assert net_force(pr, 1000.0, 20.0) == pytest.approx(1000.0 - v.viscous_loss_n_s_m * 20.0 - cda * 400.0)
     assert net_force(pr, 0.0, -5.0) == pytest.approx(v.viscous_loss_n_s_m * 5.0 + cda * 25.0)  # sgn v
+
+
+def test_cornering_resistance_is_the_tyres_drag_in_a_curve() -> None:
+    """(m·a_y)²/C_α against the motion, a_y measured or else v·(yaw rate); nothing where C_α is 0 (the
+    default: eq. 1 as the paper has it) or neither input is usable."""
+    import dataclasses
+
+    veh = dataclasses.replace(REF_VEHICLE, cornering_stiffness_n_per_rad=2.5e5)
+
+    def pr(*names: str, vehicle: object = veh) -> np.ndarray:
+        return pack_params(vehicle, EstimatorSettings(method="pea"), SupervisorSettings(), OutputSettings(),
+                           availability(*names))
+
+    x = np.full(N_INPUTS, np.nan)
+    x[IN_AY], x[IN_YAW_RATE] = 3.0, 0.1
+    both = pr("v_mps", "ay_mps2", "yaw_rate_rps")
+    assert cornering_resistance(both, x, 20.0, 2000.0) == pytest.approx((2000.0 * 3.0) ** 2 / 2.5e5)  # 144 N
+    assert cornering_resistance(both, x, -3.0, 2000.0) == pytest.approx(-144.0)  # against the motion
+    assert cornering_resistance(pr("v_mps", "yaw_rate_rps"), x, 20.0, 2000.0) == pytest.approx(
+        (2000.0 * 20.0 * 0.1) ** 2 / 2.5e5)  # a_y = v·r: 64 N
+    x[IN_AY] = np.nan  # a lost lateral acceleration falls back on the yaw rate
+    assert cornering_resistance(both, x, 20.0, 2000.0) == pytest.approx(64.0)
+    x[IN_YAW_RATE] = np.nan
+    assert cornering_resistance(both, x, 20.0, 2000.0) == 0.0
+    x[IN_AY] = 3.0
+    assert cornering_resistance(pr("v_mps", "ay_mps2", vehicle=REF_VEHICLE), x, 20.0, 2000.0) == 0.0
+    assert cornering_resistance(pr("v_mps"), x, 20.0, 2000.0) == 0.0  # not mapped
 
 
 def test_table2_scaling_conditions_the_regressor() -> None:

@@ -20,6 +20,8 @@ from estimatord.vocab.vehicle import ACCURACY_FIELDS, VehicleParams
 # Input keys added after fingerprints were first persisted: left out at their default, so that a
 # configuration that does not use them keeps its fingerprint (and its learned mass).
 _LATER_KEYS: Final[dict[str, object]] = {"sign": None, "low": None, "fine": None, "allow_overlap": False}
+#: Vehicle keys added since, likewise (0: the cornering resistance is not modelled).
+_LATER_VEHICLE_KEYS: Final[dict[str, object]] = {"cornering_stiffness_n_per_rad": 0.0}
 
 
 def _described(m: InputMapping) -> dict[str, object]:
@@ -29,7 +31,11 @@ def _described(m: InputMapping) -> dict[str, object]:
 def fingerprint(vehicle: VehicleParams, inputs: Mapping[str, InputMapping], dbc_paths: Sequence[Path]) -> str:
     h = hashlib.sha256()
     # The input accuracies are trust, not vehicle: a calibration that changes them keeps the learned mass.
-    described = {k: v for k, v in dataclasses.asdict(vehicle).items() if k not in ACCURACY_FIELDS}
+    described = {
+        k: v
+        for k, v in dataclasses.asdict(vehicle).items()
+        if k not in ACCURACY_FIELDS and (k not in _LATER_VEHICLE_KEYS or v != _LATER_VEHICLE_KEYS[k])
+    }
     h.update(json.dumps(described, sort_keys=True, default=list).encode())
     mapping = {k: _described(v) for k, v in sorted(inputs.items())}
     h.update(json.dumps(mapping, sort_keys=True, default=str).encode())

@@ -128,6 +128,7 @@ VEHICLE_RANGES: Final[Mapping[str, Range]] = {
     "reverse_ratio": _pos(100.0),
     "max_gradient_pct": _pos(100.0),
     "pitch_rad_per_mps2": Range(-0.05, 0.05),  # ±3° per m/s²: beyond any suspension
+    "cornering_stiffness_n_per_rad": _nonneg(1e8),  # 0: not modelled; a car ~1e5-5e5, a truck ~1e6-3e6
     # input accuracies (one σ): 0 = exact; the bounds are far beyond any ECU that is worth using
     "torque_accuracy_pct": _nonneg(100.0),
     "torque_offset_nm": _nonneg(1e4),

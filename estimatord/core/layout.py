@@ -71,6 +71,7 @@ P_MASS_MAX: Final = _np()
 P_CDA_HALF_RHO: Final = _np()  # ½ ρ C_d A_f
 P_CMU: Final = _np()
 P_CVF: Final = _np()
+P_CORNER_COMPLIANCE: Final = _np()  # 1/C_α (rad/N) of the cornering resistance; 0: not modelled
 P_RW: Final = _np()
 P_FD: Final = _np()
 P_ETA: Final = _np()

@@ -14,6 +14,10 @@ torque × the engaged gear's ratio × final drive × driveline efficiency / whee
 instead of multiplying when the wheels drive the engine, in overrun), minus the friction-brake force from the
 brake torque estimate (/ wheel radius) or the master-cylinder pressure × the configured gain.
 
+A deviation from eq. 1 where ``vehicle.cornering_stiffness_n_per_rad`` is configured: the tyres' cornering
+drag (m·a_y)²/C_α comes off F_net too (:func:`cornering_resistance`). Unmodelled on the simulator's Lommel
+course (35 m bends), it took the mass about 2 % low (tests/test_cornering_drag.py); 0 keeps eq. 1 as is.
+
 Scaling (eq. 24, Table II). Unscaled, M = φᵀφ has diagonal entries g² ≈ 96 against F_net² ≈ 10⁶ N² for a 2 t
 car at 0.5 m/s²: its condition number (~10⁴…10⁵) reflects units, not information. We use
 G = diag(1/g, 1/F_ref) with F_ref = m_nominal · a_ref (a_ref = ``scale_accel_mps2``, 1 m/s²)::
@@ -32,6 +36,7 @@ import numpy as np
 
 from estimatord.vocab.settings import EstimatorSettings
 from estimatord.vocab.types import (
+    IN_AY,
     IN_BRAKE_PRESSURE,
     IN_BRAKE_TORQUE,
     IN_DRIVE_FORCE,
@@ -39,6 +44,7 @@ from estimatord.vocab.types import (
     IN_ENGINE_TORQUE,
     IN_GEAR,
     IN_RETARDER,
+    IN_YAW_RATE,
     G,
 )
 from estimatord.vocab.vehicle import VehicleParams
@@ -275,6 +281,28 @@ def net_force(pr: np.ndarray, f_drive: float, v: float) -> float:
     """Eq. 5: F_net = F_drive - C_VF·v - ½ρC_dA_f·v²·sgn v."""
     f_net: float = f_drive - pr[L.P_CVF] * v - pr[L.P_CDA_HALF_RHO] * v * abs(v)
     return f_net
+
+
+@kernel_jit
+def cornering_resistance(pr: np.ndarray, x: np.ndarray, v: float, mass_kg: float) -> float:
+    """The tyres' drag in a curve (N, against the motion; a deviation from eq. 1, which has none): a linear
+    tyre carrying the lateral force F_y = m·a_y at the slip angle F_y/C_α loses F_y²/C_α along the path
+    (e.g. Wong, Theory of Ground Vehicles, cornering resistance). a_y is the measured lateral acceleration,
+    else v·(yaw rate); m the estimate so far (the term is small against F_net, so the lag of a tick does not
+    matter). 0 where C_α is not configured or neither input is there."""
+    c = pr[L.P_CORNER_COMPLIANCE]
+    if c <= 0.0:
+        return 0.0
+    ay = math.nan
+    if pr[L.P_AVAIL + IN_AY] > 0.5:
+        ay = x[IN_AY]
+    if not math.isfinite(ay) and pr[L.P_AVAIL + IN_YAW_RATE] > 0.5:
+        ay = v * x[IN_YAW_RATE]
+    if not math.isfinite(ay) or abs(ay) > 30.0:
+        return 0.0
+    f_y = mass_kg * ay
+    f: float = f_y * f_y * c
+    return f if v >= 0.0 else -f
 
 
 @kernel_jit

@@ -41,6 +41,8 @@ def _pack_vehicle(pr: np.ndarray, vehicle: VehicleParams, est: EstimatorSettings
     pr[L.P_CDA_HALF_RHO] = 0.5 * vehicle.air_density_kg_m3 * cda
     pr[L.P_CMU] = vehicle.rolling_resistance
     pr[L.P_CVF] = vehicle.viscous_loss_n_s_m
+    c_alpha = vehicle.cornering_stiffness_n_per_rad
+    pr[L.P_CORNER_COMPLIANCE] = 1.0 / c_alpha if c_alpha > 0.0 else 0.0
     pr[L.P_RW] = vehicle.wheel_radius_m
     pr[L.P_FD] = vehicle.final_drive_ratio
     pr[L.P_ETA] = vehicle.driveline_efficiency

@@ -13,7 +13,14 @@ from estimatord.vocab.types import IN_AX, IN_V, G
 
 from . import layout as L
 from .jit import kernel_jit
-from .model import brake_force, gear_equivalent_mass, net_force, powertrain_force, torque_offset_gain
+from .model import (
+    brake_force,
+    cornering_resistance,
+    gear_equivalent_mass,
+    net_force,
+    powertrain_force,
+    torque_offset_gain,
+)
 from .output import ST_FAULT, ST_INVALID
 from .pea import condition_number, foh, regressor_add
 from .supervisor import supervise
@@ -72,7 +79,7 @@ def forces(
     st[L.S_ERR_RAW + L.ERR_TORQUE_SCALE] = f_pt / fref
     st[L.S_ERR_RAW + L.ERR_TORQUE_OFFSET] = torque_offset_gain(pr, x) / fref
     st[L.S_ERR_RAW + L.ERR_BRAKE_GAIN] = (f_drive - f_pt) / fref
-    u = net_force(pr, f_drive, v) / fref
+    u = (net_force(pr, f_drive, v) - cornering_resistance(pr, x, v, st[L.S_OUT + L.O_MASS])) / fref
     meq = gear_equivalent_mass(pr, x) / fref
     cmu = pr[L.P_CMU]
     ax = x[IN_AX]

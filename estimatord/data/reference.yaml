@@ -122,6 +122,10 @@ vehicle:
   # The body's squat/dive on its suspension, from the suspension's design: 1.7 deg per g nose up when
   # accelerating. The accelerometer reads g*sin(pitch) of it as acceleration (3 % of it here); corrected.
   pitch_rad_per_mps2: 0.0030
+  # The tyres' cornering stiffness, whole vehicle (both axles of the ESC's single-track model): in a curve the
+  # lateral force m*a_y costs (m*a_y)^2/C of drag, read from ESP_Dynamics' lateral acceleration. Unmodelled,
+  # it took the mass about 2 % low on the Lommel course's 35 m bends.
+  cornering_stiffness_n_per_rad: 280000.0
   # How far the inputs are trusted, one standard deviation each (README "Spread and status"): they enter the
   # published spread through the excitation the estimator used. From the ECUs' specifications; a
   # calibration shrinks them. Not part of the fingerprint (a changed accuracy keeps the learned mass).

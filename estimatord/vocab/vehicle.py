@@ -30,6 +30,10 @@ class VehicleParams:
     # Rotational inertia of the driveline reflected to the wheels, as an equivalent mass (kg) per gear.
     # Empty: neglected. The estimated mass then includes it (it is part of "F_drive" in section II-A).
     gear_equivalent_mass_kg: tuple[float, ...] = field(default_factory=tuple)
+    # The tyres' cornering stiffness, whole vehicle (N/rad; the sum over the axles of a single-track model):
+    # in a curve the tyres' lateral force m·a_y costs (m·a_y)²/C_α of drag (force × slip angle), which the
+    # longitudinal model takes out of the drive force. 0: not modelled.
+    cornering_stiffness_n_per_rad: float = 0.0
     max_gradient_pct: float = 40.0  # physical bound on |gradient| the estimator may report
     # The body's pitch on its suspension per m/s² of longitudinal acceleration (squat/dive, nose up when
     # accelerating): the accelerometer reads g·sin φ of it as acceleration, ≈ 3 % too much at 0.003. The

@@ -372,3 +372,19 @@ def test_no_shipped_configuration_is_valid_on_its_prior(name: str) -> None:
     c = load_config(data_path(name))
     band_pct = 200.0 * c.output.initial_mass_std_kg / c.vehicle.mass_kg
     assert band_pct > c.output.mass_valid_tolerance_pct, band_pct
+
+
+def test_a_vehicle_key_added_later_leaves_existing_fingerprints_alone(tmp_path: Path) -> None:
+    """Saved masses and calibration files carry the fingerprint: the truck configuration's, from before
+    ``cornering_stiffness_n_per_rad`` existed, is unchanged while the key is at its default (0, not
+    modelled); setting it is a different vehicle model."""
+    from estimatord.sim.truck import truck_config
+
+    assert truck_config().fingerprint() == "eaf16960de6058e9"
+    doc = ref()
+    doc["vehicle"]["cornering_stiffness_n_per_rad"] = 0.0
+    zero = load_config(write(tmp_path, doc, "zero.yaml")).fingerprint()
+    doc["vehicle"].pop("cornering_stiffness_n_per_rad")
+    assert load_config(write(tmp_path, doc, "absent.yaml")).fingerprint() == zero
+    doc["vehicle"]["cornering_stiffness_n_per_rad"] = 1.5e5
+    assert load_config(write(tmp_path, doc, "set.yaml")).fingerprint() != zero

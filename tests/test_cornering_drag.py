@@ -5,8 +5,8 @@ term: on the course's 35 m bends that unmodelled drag took the in-series mass ab
 scenarios, with gentler curves, barely moved. The reference configuration states the reference car's
 cornering stiffness; with it, the model takes the drag off the drive force, and the bias is gone.
 
-The drive is "clean" but for the body's pitch in the accelerometer's reading: the reference configuration
-corrects for the pitch, so a reading without it would be an error of its own (about +3 % on this course).
+The drive is clean (its accelerometer reads the body's pitch, as a perfect one would, and the reference
+configuration corrects for it).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from estimatord.vocab.estimate import E_MASS
 def lommel_bias_pct() -> dict[str, float]:
     cfg = reference_config()
     assert cfg.vehicle.cornering_stiffness_n_per_rad > 0.0  # the shipped car models it
-    r = run_scenario("lommel", seed=101, errors=dataclasses.replace(ErrorModel.clean(), accel_pitch=True))
+    r = run_scenario("lommel", seed=101, errors=ErrorModel.clean())
     mass = r.truth["mass_kg"]
     settled = np.cumsum(r.truth["v_mps"] > 0.5) * r.dt_s >= 300.0
     out: dict[str, float] = {}

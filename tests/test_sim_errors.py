@@ -49,7 +49,9 @@ def test_clean_signals_are_the_truth() -> None:
     avail = r.available
     assert not np.isnan(s[:, avail]).any()  # no CAN timing: every channel fresh from the first tick
     np.testing.assert_array_equal(s[:, IN_V], tr["v_mps"])
-    np.testing.assert_allclose(s[:, IN_AX], tr["accel_mps2"] + G * np.sin(tr["theta_rad"]), atol=1e-12)
+    phi = tr["pitch_rad"]  # a perfect accelerometer on the pitching body
+    ax_true = tr["accel_mps2"] * np.cos(phi) + G * np.sin(tr["theta_rad"] + phi)
+    np.testing.assert_allclose(s[:, IN_AX], ax_true, atol=1e-12)
     np.testing.assert_array_equal(s[:, IN_GEAR], tr["gear"])
     np.testing.assert_array_equal(s[:, IN_SHIFT_ACTIVE], tr["shift_active"])
     np.testing.assert_array_equal(s[:, IN_LOCKUP], (tr["lockup_state"] == 2).astype(float))
@@ -97,7 +99,7 @@ SWITCHES: list[tuple[str, object, dict[str, object], set[int] | None]] = [
     ("accel_noise_mps2", REAL.accel_noise_mps2, {}, {IN_AX}),
     ("accel_bias_mps2", REAL.accel_bias_mps2, {}, {IN_AX}),
     ("accel_drift_mps2", REAL.accel_drift_mps2, {}, {IN_AX}),
-    ("accel_pitch", True, {}, {IN_AX}),
+    ("accel_pitch", False, {}, {IN_AX}),  # on in the clean reading (physics): switched off here
     ("wheel_radius_spread", REAL.wheel_radius_spread, {}, WHEELS | {IN_V}),
     ("wheel_noise_mps", REAL.wheel_noise_mps, {}, WHEELS),
     ("speed_noise_mps", REAL.speed_noise_mps, {}, {IN_V}),

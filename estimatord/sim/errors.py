@@ -2,7 +2,10 @@
 
 They are applied by :func:`estimatord.sim.ecu_reports.report`. Each error source has a setting and can be
 switched off; :meth:`ErrorModel.clean` switches all of them off
-(the reported signals are then the truth, sample by sample, at the simulation rate) and
+(the reported signals are then the truth, sample by sample, at the simulation rate; the accelerometer's
+truth is what a perfect sensor on the pitching body reads, so the pitch stays in: the configuration's
+``pitch_rad_per_mps2`` takes it out, and a reading without it would be an error of its own, +3 % of mass on
+the Lommel course) and
 :meth:`ErrorModel.realistic` sets the levels this project assumes for a production car (sources in the field
 docs; the paper's figures are quoted where it gives them). The sources:
 
@@ -147,13 +150,14 @@ class ErrorModel:
 
     @classmethod
     def clean(cls) -> ErrorModel:
-        """All error sources off: the reported signals are the truth at every sample."""
+        """All error sources off: the reported signals are the truth at every sample (the accelerometer's
+        with the body's pitch in it, as a perfect sensor on the body reads; module docstring)."""
         return cls(
             converter_multiplication_unreported=False, torque_lag_s=0.0, torque_transient_bias_s=0.0,
             torque_slow_error_pct=0.0, torque_offset_nm=0.0, torque_noise_nm=0.0, shift_torque_error=0.0,
             torque_scale_error_pct=0.0, brake_gain_event_pct=0.0, brake_fade=False, brake_report_scale=1.0,
             brake_pressure_noise_bar=0.0, accel_noise_mps2=0.0, accel_bias_mps2=0.0, accel_drift_mps2=0.0,
-            accel_pitch=False, accel_vibration=False, wheel_radius_spread=0.0, wheel_noise_mps=0.0,
+            accel_pitch=True, accel_vibration=False, wheel_radius_spread=0.0, wheel_noise_mps=0.0,
             wheel_surface_noise=False, speed_noise_mps=0.0, rpm_noise=0.0, lateral_noise_mps2=0.0,
             yaw_noise_rps=0.0, quantise=False, can_timing=False, can_jitter_s=0.0, lost_frame_prob=0.0,
             drive_force_noise_pct=0.0,

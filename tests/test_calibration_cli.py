@@ -55,3 +55,19 @@ def test_calibrate_refuses_and_says_what_is_missing(
     err = capsys.readouterr().err
     assert "refused" in err and "--elevation-change-m" in err
     assert not out.exists()
+
+
+def test_calibrate_takes_a_mass_per_drive_or_one_for_all(
+    urban_csv: tuple[Path, float, float], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    csv, mass, dh = urban_csv
+    out = tmp_path / "cal.yaml"
+    common = ["calibrate", "--signals", str(csv), "--signals", str(csv), "--elevation-change-m", f"{dh:.2f}"]
+    rc = main([*common, "--mass-kg", "2000", "--mass-kg", "2100", "--mass-kg", "2200", "--out", str(out)])
+    assert rc == 2 and not out.exists()
+    assert "3 --mass-kg for 2 drives" in capsys.readouterr().err
+    assert main([*common, "--mass-kg", f"{mass:.1f}", "--mass-kg", "40", "--out", str(out)]) == 2
+    assert "--mass-kg 40 is outside" in capsys.readouterr().err
+    assert main([*common, "--mass-kg", f"{mass:.1f}", "--mass-kg", f"{mass + 1:.1f}", "--out", str(out)]) == 0
+    drives = read_calibration(out).document["drives"]
+    assert [d["mass_kg"] for d in drives] == [pytest.approx(mass, abs=0.1), pytest.approx(mass + 1, abs=0.1)]

@@ -38,6 +38,7 @@ def _rows(gears: list[int], braking_events: int, n: int = 2000) -> Rows:
         cluster=np.arange(n) // 100,
         event=event,
         torque_nm=rng.uniform(20, 300, n),
+        mass_kg=np.full(n, 2000.0),
     )
 
 
@@ -47,7 +48,7 @@ def _kin(elevation: float | None) -> list[KinematicDrive]:
 
 def _refusal(rows: Rows, kin: list[KinematicDrive]) -> str:
     with pytest.raises(CalibrationRefused) as exc:
-        fit(rows, kin, load_config(None).vehicle, 2000.0, "brake_torque_nm")
+        fit(rows, kin, load_config(None).vehicle, "brake_torque_nm")
     return str(exc.value)
 
 

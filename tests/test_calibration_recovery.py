@@ -60,7 +60,7 @@ def drive_and_truth() -> tuple[object, dict[str, float]]:
         "accel_bias_mps2": float(np.nanmedian(r.signals[:, IN_AX] - r0.signals[:, IN_AX])),
     }
     drive = drive_from_table("urban/101", r.t, r.signals, r.available)
-    res = fit_drives([drive], cfg, float(r.truth["mass_kg"][0]), [elevation_change_m(r.truth, r.dt_s)], 0.5)
+    res = fit_drives([drive], cfg, [float(r.truth["mass_kg"][0])], [elevation_change_m(r.truth, r.dt_s)], 0.5)
     return res, truth
 
 

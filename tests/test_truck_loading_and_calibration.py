@@ -6,6 +6,7 @@ Tuning seeds only (the bench, scripts/bench_truck.py, takes the evaluation seeds
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -40,7 +41,7 @@ def calibration_drive() -> SimResult:
 def calibration_doc(calibration_drive: SimResult) -> dict[str, object]:
     r = calibration_drive
     drive = drive_from_table("truck-regional/101", r.t, r.signals, r.available)
-    return build_document([drive], truck_config(), float(r.truth["mass_kg"][0]),
+    return build_document([drive], truck_config(), [float(r.truth["mass_kg"][0])],
                           [elevation_change_m(r.truth, r.dt_s)], 0.5)
 
 
@@ -143,3 +144,25 @@ def test_calibrated_the_truck_is_valid_within_tolerance_before_and_after_the_loa
     assert (int(np.argmax(valid)) - k_move) * r.dt_s <= 15 * 60.0
     err = np.abs(out[:, E_MASS] - m_true)
     assert np.all(err[valid] <= cfg.output.mass_valid_tolerance_pct / 100.0 * m_true[valid])
+
+
+def test_drives_at_two_loads_tell_the_torque_offset_from_the_rolling_resistance() -> None:
+    """One load: c0 = m·(β − g·C_mu) is a constant, which the crank offset (a constant force per gear) can
+    trade against, so both can drift far off together. Drives empty and loaded give c0 a slope in m: the
+    fit then recovers the plant's C_mu and a small offset, each within 2σ (the plant's offset is its
+    per-drive error of 2 Nm, 1σ), and each drive's mass is in the file."""
+    cfg = truck_config()
+    drives, masses = [], []
+    for load_kg in (16000.0, 43000.0):
+        r = run_scenario("truck-regional", seed=101, ballast_kg=load_kg - cfg.vehicle.mass_kg,
+                         true_mass_kg=cfg.vehicle.mass_kg)
+        drives.append(drive_from_table(f"truck-regional/101/{load_kg:g}", r.t, r.signals, r.available))
+        masses.append(float(r.truth["mass_kg"][0]))
+        elevation = elevation_change_m(r.truth, r.dt_s)
+    doc = build_document(drives, cfg, masses, [elevation, elevation], 0.5)
+    assert [d["mass_kg"] for d in doc["drives"]] == masses  # type: ignore[index]
+    cal = parse_calibration(doc, "two loads")
+    c_mu, t0 = cal.get("rolling_resistance"), cal.get("torque_offset_nm")
+    assert c_mu is not None and t0 is not None
+    assert abs(c_mu.value - cfg.vehicle.rolling_resistance) <= 2.0 * c_mu.std
+    assert abs(t0.value) <= 2.0 * math.hypot(t0.std, 2.0)

@@ -9,11 +9,13 @@ Identifiability, and what was chosen (the model is in the rows module):
   constant c0 only by the change of ratio between gears, so it needs traction in two gears at least.
 * **per-gear efficiency**: only where a gear has enough traction rows; fitted and reported for information,
   the core has one efficiency (the common product is what is applied).
-* **bias β and rolling resistance C_mu**: both enter the rows only through the constant c0 = m·(β − g·C_mu):
-  one drive's force and accelerometer rows cannot split them. The split comes from the elevation change of the
-  drive (``--elevation-change-m``; 0 for a loop): the accelerometer's kinematics integrate over the drive to
-  ∫(a_x − g·φ)·v dt = Δ(v²/2) + g·Δh + β·distance (the gradient's low-frequency part is then known: its
-  integral), hence β, then C_mu = (β − c0/m)/g.
+* **bias β and rolling resistance C_mu**: both enter the rows only through c0 = m·(β − g·C_mu), fitted as
+  its coefficient k = β − g·C_mu on the rows' known mass: one drive's force and accelerometer rows cannot
+  split them. (Drives at two loads or more give c0 a slope in m that a torque offset, a constant force per
+  gear, does not have: they tell T0 from C_mu within one gear too.) The split comes from the elevation
+  change of the drive (``--elevation-change-m``; 0 for a loop): the accelerometer's kinematics integrate
+  over the drive to ∫(a_x − g·φ)·v dt = Δ(v²/2) + g·Δh + β·distance (the gradient's low-frequency part is
+  then known: its integral), hence β, then C_mu = (β − k)/g.
 * **C_VF**: the speed-proportional force, told from the constant by the speed range; a drive with a narrow
   speed range keeps the configured C_VF (and says so).
 * **brake scale**: the coefficient of the braking rows' force; needs several separate braking events (the
@@ -217,9 +219,7 @@ def _slow_std(resid_per_kg: np.ndarray, cluster: np.ndarray) -> float:
     return float(math.sqrt(np.sum(sums**2) * len(ids) / max(len(ids) - 1, 1)) / n) if n else math.inf
 
 
-def fit(
-    rows: Rows, kin: list[KinematicDrive], vehicle: VehicleParams, mass_kg: float, brake_source: str
-) -> FitResult:
+def fit(rows: Rows, kin: list[KinematicDrive], vehicle: VehicleParams, brake_source: str) -> FitResult:
     """Fit every parameter, or raise :class:`CalibrationRefused` listing what the drives lack."""
     problems, gears = _check(rows, kin, bool(brake_source))
     if problems:
@@ -228,7 +228,7 @@ def fit(
         "torque scale and driveline efficiency are collinear: their product is fitted (torque_scale is "
         f"1/(reported torque's scale) at the configured efficiency {vehicle.driveline_efficiency:g})",
     ]
-    cols: dict[str, np.ndarray] = {"u": rows.x_u, "t0": -rows.x_t0, "c0": np.ones(rows.n)}
+    cols: dict[str, np.ndarray] = {"u": rows.x_u, "t0": -rows.x_t0, "k": rows.mass_kg}
     if brake_source:
         cols["s_b"] = rows.x_b
     else:
@@ -272,12 +272,11 @@ def fit(
         params["viscous_loss_n_s_m"] = Estimate(
             val["cvf"], std["cvf"], _excitation(rows, np.ones(rows.n, bool))
         )
-    bias = _bias(kin, _slow_std(resid / mass_kg, rows.cluster))
+    bias = _bias(kin, _slow_std(resid / rows.mass_kg, rows.cluster))
     params["accel_bias_mps2"] = bias
-    c0, c0_std = val["c0"], std["c0"]
     params["rolling_resistance"] = Estimate(
-        (bias.value - c0 / mass_kg) / G,
-        math.hypot(bias.std, c0_std / mass_kg) / G,
+        (bias.value - val["k"]) / G,
+        math.hypot(bias.std, std["k"]) / G,
         {**_excitation(rows, np.ones(rows.n, bool)), "from": "the force row's constant and the bias"},
     )
     per_gear = _per_gear(rows, cols, y, vehicle, trac)

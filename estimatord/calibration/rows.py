@@ -8,7 +8,7 @@ m·g·sin θ = m·(a_x − g·φ − β − dv/dt), and eq. 1 becomes, per sampl
         = u·X_u − T0·X_T0 + s_b·X_b + c0 − C_VF·v
     X_u  = e·i_g·i_d·T_rep/r,  X_T0 = e·i_g·i_d/r   (e = η in traction, 1/η in overrun; T = u·T_rep − T0)
     X_b  = −(brake torque)/r  or  −(brake pressure)·gain     (s_b: the brake report's scale, 1 if right)
-    c0   = m·(β − g·C_mu)                                       (constant: bias and rolling resistance)
+    c0   = m·(β − g·C_mu)            (bias and rolling resistance: constant at one mass, ∝ m across drives)
 
 u is 1/(the reported torque's scale): with the configured η it stands for the product η·u that no drive can
 split (a torque scale and the efficiency are collinear), T0 the crank offset, entering each gear through its
@@ -72,6 +72,7 @@ class Rows:
     cluster: np.ndarray  # int: CLUSTER_S blocks, unique across drives
     event: np.ndarray  # int: braking event id (-1: not braking), unique across drives
     torque_nm: np.ndarray
+    mass_kg: np.ndarray  # the drive's known mass, per row
 
     @property
     def n(self) -> int:
@@ -213,4 +214,5 @@ def drive_rows(
         cluster=cluster0 + (t_rows // CLUSTER_S).astype(int),
         event=ev,
         torque_nm=tq[keep],
+        mass_kg=np.full(int(keep.sum()), float(mass_kg)),
     )

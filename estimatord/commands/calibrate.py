@@ -8,7 +8,9 @@ known mass, into a calibration file that ``calibration:`` (or ``--calibration``)
 Each parameter gets its standard error and the excitation it came from; the command refuses (exit 1, no
 file) and says what is missing when the drives cannot determine one (see estimatord/calibration/fit.py).
 ``--elevation-change-m``: end minus start altitude of each drive (once per drive, or once for all; 0 for a
-loop): the accelerometer bias and the rolling resistance cannot be told apart without it.
+loop): the accelerometer bias and the rolling resistance cannot be told apart without it. ``--mass-kg``:
+likewise once per drive or once for all; drives at two loads (a truck empty and loaded) tell the torque
+offset from the rolling resistance, which one load leaves free to trade against each other.
 """
 
 from __future__ import annotations
@@ -30,7 +32,15 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument("logs", nargs="*", metavar="LOG", help="CAN logs of the drives (or --signals)")
     p.add_argument("--signals", action="append", type=Path, metavar="CSV", help="signals CSV, repeatable")
-    p.add_argument("--mass-kg", type=float, required=True, help="the known mass during the drives (kg)")
+    p.add_argument(
+        "--mass-kg",
+        type=float,
+        action="append",
+        required=True,
+        metavar="KG",
+        help="the known mass during a drive (kg), once per drive or once for all; drives at two loads "
+        "tell the torque offset from the rolling resistance",
+    )
     p.add_argument(
         "--elevation-change-m",
         type=float,
@@ -54,9 +64,10 @@ def run(args: argparse.Namespace) -> int:
     if bool(args.logs) == bool(args.signals):
         print("estimatord calibrate: give either LOG files or --signals CSV", file=sys.stderr)
         return 2
-    if not 50.0 <= args.mass_kg <= 1e5:
-        print(f"estimatord calibrate: --mass-kg {args.mass_kg:g} is outside [50, 100000]", file=sys.stderr)
-        return 2
+    for m in args.mass_kg:
+        if not 50.0 <= m <= 1e5:
+            print(f"estimatord calibrate: --mass-kg {m:g} is outside [50, 100000]", file=sys.stderr)
+            return 2
     try:
         cfg = load_config(args.config, apply_calibration=False)
     except ConfigError as exc:
@@ -79,8 +90,16 @@ def run(args: argparse.Namespace) -> int:
         )
         return 2
     elevations = [None] * len(drives) if not elev else (elev * len(drives) if len(elev) == 1 else elev)
+    if len(args.mass_kg) not in (1, len(drives)):
+        print(
+            f"estimatord calibrate: {len(args.mass_kg)} --mass-kg for {len(drives)} drives: give one per "
+            "drive or one for all",
+            file=sys.stderr,
+        )
+        return 2
+    masses = args.mass_kg * len(drives) if len(args.mass_kg) == 1 else args.mass_kg
     try:
-        doc = build_document(drives, cfg, args.mass_kg, elevations, args.elevation_std_m)
+        doc = build_document(drives, cfg, masses, elevations, args.elevation_std_m)
     except CalibrationRefused as exc:
         print(f"estimatord calibrate: refused: {exc}", file=sys.stderr)
         return 1

@@ -69,7 +69,7 @@ def calibrate_on_drive(b_pct: float) -> tuple[Any, dict[str, Any]]:
     cfg = reference_config()
     drive = drive_from_table(f"{CALIBRATION_SCENARIO}/{CALIBRATION_SEED}", r.t, r.signals, r.available)
     doc = build_document(
-        [drive], cfg, float(r.truth["mass_kg"][0]), [elevation_change_m(r.truth, r.dt_s)], 0.5
+        [drive], cfg, [float(r.truth["mass_kg"][0])], [elevation_change_m(r.truth, r.dt_s)], 0.5
     )
     return parse_calibration(doc, f"bench calibration b={b_pct:g}"), doc
 

@@ -299,7 +299,7 @@ class ReferenceEstimator:
         ay = x["ay_mps2"] if self._avail("ay_mps2") else math.nan
         if not _fin(ay) and self._avail("yaw_rate_rps"):
             ay = v * x["yaw_rate_rps"]
-        if not _fin(ay) or abs(ay) > 30.0:
+        if not _fin(ay) or abs(ay) > 30.0:  # core.model.MAX_LAT_ACCEL_MPS2
             return 0.0
         f_y = self.last[0] * ay
         f = f_y * f_y * (1.0 / c_alpha)

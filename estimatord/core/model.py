@@ -283,6 +283,10 @@ def net_force(pr: np.ndarray, f_drive: float, v: float) -> float:
     return f_net
 
 
+#: A lateral acceleration beyond any tyre's grip (m/s²): such a reading is a fault, and it adds no drag.
+MAX_LAT_ACCEL_MPS2 = 30.0
+
+
 @kernel_jit
 def cornering_resistance(pr: np.ndarray, x: np.ndarray, v: float, mass_kg: float) -> float:
     """The tyres' drag in a curve (N, against the motion; a deviation from eq. 1, which has none): a linear
@@ -298,7 +302,7 @@ def cornering_resistance(pr: np.ndarray, x: np.ndarray, v: float, mass_kg: float
         ay = x[IN_AY]
     if not math.isfinite(ay) and pr[L.P_AVAIL + IN_YAW_RATE] > 0.5:
         ay = v * x[IN_YAW_RATE]
-    if not math.isfinite(ay) or abs(ay) > 30.0:
+    if not math.isfinite(ay) or abs(ay) > MAX_LAT_ACCEL_MPS2:
         return 0.0
     f_y = mass_kg * ay
     f: float = f_y * f_y * c

@@ -26,6 +26,7 @@ import time
 import numpy as np
 
 from estimatord.sim.bench import SUITE, estimator_vehicle, published_rows, stated_accuracy, true_base_mass
+from estimatord.sim.bench_stats import z_summary
 from estimatord.sim.scenarios import reference_config, run_scenario
 from estimatord.vocab.estimate import E_MASS, E_MASS_STATUS, E_MASS_STD
 from estimatord.vocab.types import EstimateStatus
@@ -51,20 +52,12 @@ def drive_figures(scenario: str, seed: int, b_pct: float, ballast_kg: float) -> 
 
 
 def table_row(scenario: str, b_pct: float, drives: list[dict[str, np.ndarray | float]]) -> str:
-    zs = [np.asarray(d["z"]) for d in drives]
-    with_valid = [z for z in zs if len(z)]
-    pooled = np.concatenate(with_valid) if with_valid else np.zeros(0)
-    covered = [float(np.mean(np.abs(z) <= 2.0)) for z in with_valid]
+    z = z_summary([np.asarray(d["z"]) for d in drives])
     worst = [float(np.max(d["err_pct"])) for d in drives if len(np.asarray(d["err_pct"]))]
     over_tol = sum(1 for w in worst if w > 5.0)
-    cover = 100.0 * float(np.mean(np.abs(pooled) <= 2.0)) if len(pooled) else math.nan
-    std_z = float(np.std(pooled)) if len(pooled) else math.nan
-    mean_z = float(np.mean(pooled)) if len(pooled) else math.nan
-    med_z = float(np.median(np.abs(pooled))) if len(pooled) else math.nan
     shares = [float(d["valid_share"]) for d in drives]
-    return (f"| {scenario} | {b_pct:g} | {len(drives)} | {len(with_valid)} | {cover:.1f} "
-            f"| {sum(c >= 0.95 for c in covered)}/{len(with_valid)} "
-            f"| {mean_z:+.2f} | {std_z:.2f} | {med_z:.2f} "
+    return (f"| {scenario} | {b_pct:g} | {len(drives)} | {z.drives} | {z.cover_pct:.1f} "
+            f"| {z.drives_covered}/{z.drives} | {z.mean:+.2f} | {z.std:.2f} | {z.median_abs:.2f} "
             f"| {max(worst) if worst else math.nan:.1f} ({over_tol}) | {np.nanmean(shares):.2f} "
             f"| {sum(s >= 0.5 for s in shares)}/{len(shares)} |")
 

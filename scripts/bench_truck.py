@@ -43,6 +43,7 @@ import numpy as np
 
 from estimatord.core.estimator import Estimator
 from estimatord.estimate_out import EstimateBuilder
+from estimatord.sim.bench_stats import z_summary
 from estimatord.sim.scenarios import run_scenario
 from estimatord.sim.truck import truck_config
 from estimatord.sim.truck_routes import LOADING_DELTA_KG, TRUCK_SCENARIOS
@@ -173,17 +174,14 @@ def table_row(sc: str, mass_kg: float, rows: list[dict[str, Any]]) -> str:
              for r in rows if math.isfinite(r["load_err_kg"])]
     err2 = np.concatenate([r["err_load_settled"] for r in rows])
     never = sum(1 for t in tv if not math.isfinite(t))
-    zs = [r["z"] for r in rows if len(r["z"])]
-    pooled_z = np.concatenate(zs) if zs else np.full(1, math.nan)
-    mean_z, std_z = float(np.mean(pooled_z)), float(np.std(pooled_z))
-    drives_covered = sum(1 for z in zs if np.mean(np.abs(z) <= 2.0) >= 0.95)
+    z = z_summary([r["z"] for r in rows])
     return (f"| {sc} | {mass_kg / 1000:.0f} | {len(rows)} | {np.median(err):.2f} "
             f"| {np.percentile(err, 95):.2f} | {np.median(err2):.2f} / {np.percentile(err2, 95):.2f} "
             f"| {_nan_stat(np.nanmin, [r['first_tick_min'] for r in rows]):.1f} "
             f"| {_nan_stat(np.nanmedian, tv):.1f} ({_nan_stat(np.nanmax, tv):.1f}; never {never}) "
             f"[{_nan_stat(np.nanmax, [r['err_at_valid'] for r in rows]):.1f}] "
             f"| {np.mean([r['valid_share'] for r in rows]):.2f} "
-            f"| {cover:.1f} ({drives_covered}/{len(zs)}; {mean_z:+.2f} ± {std_z:.2f}) "
+            f"| {cover:.1f} ({z.drives_covered}/{z.drives}; {z.mean:+.2f} ± {z.std:.2f}) "
             f"| {_nan_stat(np.nanmax, [r['worst_valid'] for r in rows]):.1f} "
             f"| {np.mean([r['grad_rms'] for r in rows]):.2f} | {', '.join(loads) or '-'} |")
 

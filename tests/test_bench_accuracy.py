@@ -154,3 +154,16 @@ def test_confidence_claims_pass_fail_and_never_valid() -> None:
     assert checks[f"{DEFAULT} mass within 2σ ≥ 95 % of VALID time, rural, b = 0 %"] is False
     assert checks[f"{DEFAULT} worst mass error while VALID ≤ 5 %, rural, b = 0 %"] is False
     assert checks[f"{DEFAULT} mass VALID ≥ 50 % of the drive after 5 min, rural, b = 0 %"] is False
+
+
+def test_z_summary_counts_drives_and_pools_ticks() -> None:
+    from estimatord.sim.bench_stats import z_summary
+
+    inside = np.full(100, 0.5)  # covered on its own
+    biased = np.concatenate([np.full(90, 2.5), np.full(10, -1.0)])  # 10 % covered: a drive beyond 2σ
+    z = z_summary([inside, biased, np.zeros(0)])  # the empty drive was never VALID
+    assert (z.drives, z.drives_covered) == (2, 1)
+    assert z.cover_pct == pytest.approx(55.0)
+    assert z.mean == pytest.approx((50.0 + 225.0 - 10.0) / 200.0)
+    assert z.median_abs == pytest.approx(0.75)  # between the 100th (0.5) and the 101st (1.0) of 200
+    assert math.isnan(z_summary([np.zeros(0)]).cover_pct)

@@ -116,3 +116,31 @@ def confidence_figures(confs: list[Confidence], prefix: str, worst: bool) -> dic
         out[f"{prefix}_worst_valid_err_pct"] = round(max(w), 3) if w else None
     out[f"{prefix}_valid_share"] = round(sum(c.valid_after for c in confs) / after, 4) if after else None
     return out
+
+
+@dataclass(frozen=True)
+class ZSummary:
+    """error/σ over the VALID ticks of several drives (scripts/bench_coverage.py, bench_truck.py)."""
+
+    drives: int  # drives with VALID time
+    drives_covered: int  # of them, covered (|z| ≤ 2) for ≥ 95 % of their own VALID time
+    cover_pct: float  # pooled share of VALID ticks with |z| ≤ 2
+    mean: float
+    std: float
+    median_abs: float
+
+
+def z_summary(per_drive: list[np.ndarray]) -> ZSummary:
+    """Pooled and per-drive coverage of the 2σ band, and the moments of z; NaN where no drive was VALID."""
+    zs = [np.asarray(z) for z in per_drive if len(z)]
+    if not zs:
+        return ZSummary(0, 0, math.nan, math.nan, math.nan, math.nan)
+    pooled = np.concatenate(zs)
+    return ZSummary(
+        len(zs),
+        sum(1 for z in zs if np.mean(np.abs(z) <= 2.0) >= 0.95),
+        100.0 * float(np.mean(np.abs(pooled) <= 2.0)),
+        float(np.mean(pooled)),
+        float(np.std(pooled)),
+        float(np.median(np.abs(pooled))),
+    )

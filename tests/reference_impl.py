@@ -779,16 +779,18 @@ class ReferenceEstimator:
             m_info = self.mm
             if e.series_mass_intercept and self.ms[1][1] > 0.0:
                 m_info = max(self.ms[0][0] - self.ms[0][1] ** 2 / self.ms[1][1], 0.0)
-            prior_info = 1.0 / (sp0 * sp0)
             lrv = max(self.unc.correlation_s() * self.unc.residual_variance(self.sm_var), self.k * 1e-6)
-            data_info = m_info / (lam * lrv)
-            hac = self.unc.slope_variance_hac(self.ms, self.mm, e.series_mass_intercept)
-            if hac > 0.0:
-                data_info = min(data_info, 1.0 / hac)
-            info = prior_info + data_info
+            p0 = self.prior_weight()
+            # weighted least squares of the rows with the prior's pseudo-row (Σw² = λ·dt·W(2 - W)/2)
+            rows = lam * lrv * (1.0 - 0.5 * self.unc.w) / m_info if m_info > 0.0 else 0.0
+            data = max(rows, self.unc.slope_variance_hac(self.ms, self.mm, e.series_mass_intercept))
+            denom = p0 + m_info
+            var_p2 = (p0 * lam * lrv + m_info * m_info * data) / denom**2 if denom > 0.0 else 0.0
+            if not var_p2 > 0.0:
+                var_p2 = sp0 * sp0
             lag_std = mass * abs(self.thm - self.posterior_slope()) / p2s if self.unc.w > 0.0 else 0.0
-            share = data_info / info
-            mstd = math.hypot(mass * math.sqrt(1.0 / info) / p2s, lag_std)
+            share = m_info / denom if denom > 0.0 else 0.0
+            mstd = math.hypot(mass * math.sqrt(var_p2) / p2s, lag_std)
         elif is_pea:
             share = 1.0
             z = fref / p2s

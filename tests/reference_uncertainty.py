@@ -155,7 +155,7 @@ class ReferenceUncertainty:
             if not mm > 0.0:
                 return 0.0
             sandwich = c00 / mm**2
-        return lam * RES_WINDOW_S * self.w * sandwich
+        return lam * RES_WINDOW_S * (2.0 - self.w) * sandwich
 
     def residual_variance(self, sm_var: float) -> float:
         return sm_var / max(self.w, 1e-3)

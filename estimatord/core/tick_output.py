@@ -32,7 +32,7 @@ from .uncertainty import (
     mass_systematic_rel,
     posterior_slope,
     prior_weight,
-    slope_variance_hac,
+    series_slope_variance,
 )
 
 BIT_ILL_CONDITIONED = 1 << L.C_ILL_CONDITIONED
@@ -43,35 +43,31 @@ def _series_mass_spread(
     st: np.ndarray, pr: np.ndarray, p2_src: float, adapting: bool
 ) -> tuple[float, float, float]:
     """III-B: the switched mass estimator is the output, holding its last trusted value while paused.
-    Statistical spread: prior and data information combined; the data's information is M_m/λ (M_m is an
-    exponentially weighted *average*), its noise σ² correlated over the residual's correlation time (at
-least the filter constant k; uncertainty.statistical_correlation_s). Also returns the
-    data's share of the information (it weights the systematic part, uncertainty.py)."""
+    Statistical spread: the variance of its rows' weighted least squares with the prior's pseudo-row, the
+    rows' noise correlated over the residual's correlation time (at least the filter constant k;
+    uncertainty.statistical_correlation_s) or the slope's sandwich variance if larger
+    (uncertainty.series_slope_variance). Also returns the data's share of the estimate, m/(p0 + m): the
+    weight with which the data's systematic errors reach it (uncertainty.py)."""
     mass = pr[L.P_FREF] / p2_src
     if adapting:
         st[L.S_ADAPTED] = 1.0
     # (The prior is the initial or restored spread, kept in S_KP, which III-B does not otherwise use.)
-    lam = -math.log(pr[L.P_AFF_SM]) / pr[L.P_DT]
     sp0 = p2_src * math.sqrt(st[L.S_KP]) / mass
     m_info = st[L.S_MM]
     if pr[L.P_SM_ICEPT] > 0.5 and st[L.S_MS + 4] > 0.0:
         # information on the slope with the intercept unknown: M00 - M01²/M11 (Schur complement)
         m_info = max(st[L.S_MS] - st[L.S_MS + 1] ** 2 / st[L.S_MS + 4], 0.0)
     lrv = long_run_variance(st, pr)
+    p0 = prior_weight(st, pr, lrv)
     # The PEA converges to its rows' solution with the prior (the posterior mean); until it has caught up,
     # the distance is an error it is known to have (after a restore, a payload change): it adds to the spread.
-    p2_post = posterior_slope(st, pr, prior_weight(st, pr, lrv))
+    p2_post = posterior_slope(st, pr, p0)
     lag_std = mass * abs(st[L.S_THM] - p2_post) / p2_src if st[L.S_SM_W] > 0.0 else 0.0
-    prior_info = 1.0 / (sp0 * sp0)
-    # The smaller of two informations: rows as independent over their correlation time, and the slope's
-    # own batch-means variance (leverage and correlation of the errors, uncertainty.slope_variance_hac).
-    data_info = m_info / (lam * lrv)
-    hac = slope_variance_hac(st, pr)
-    if hac > 0.0:
-        data_info = min(data_info, 1.0 / hac)
-    info = prior_info + data_info
-    share = data_info / info
-    mstd = math.hypot(mass * math.sqrt(1.0 / info) / p2_src, lag_std)
+    var_p2 = series_slope_variance(st, pr, lrv, p0, m_info)
+    if not var_p2 > 0.0:  # no pseudo-row and no rows: the prior alone
+        var_p2 = sp0 * sp0
+    share = m_info / (p0 + m_info) if p0 + m_info > 0.0 else 0.0
+    mstd = math.hypot(mass * math.sqrt(var_p2) / p2_src, lag_std)
     return mass, mstd, share
 
 

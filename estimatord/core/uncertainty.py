@@ -159,18 +159,41 @@ def score_batch_means(st: np.ndarray, pr: np.ndarray, uf: float, res_sum: float)
 
 @kernel_jit
 def slope_variance_hac(st: np.ndarray, pr: np.ndarray) -> float:
-    """Variance of the slope p2 by the sandwich M⁻¹·S·M⁻¹ with S the score's long-run covariance from its
-    batch means (score_batch_means): the slope's error is M⁻¹ times the average score over the memory
-    1/λ, so var = λ·window·(M⁻¹ S M⁻¹)_00, with M and S as averages (÷ their weight W). Unlike the rows'
-    residual variance it sees both how the errors correlate in time and how the excitation concentrates
-    the slope's leverage in a few events. 0 before data."""
+    """Variance of the slope p2 from the rows alone, by the sandwich M⁻¹·S·M⁻¹ with S the score's long-run
+    covariance from its batch means (score_batch_means): the slope's error is M⁻¹ times the weighted sum
+    of the scores. Unlike the rows' residual variance it sees both how the errors correlate in time and how
+    the excitation concentrates the slope's leverage in a few events. 0 before data."""
     w = st[L.S_SM_W]
     if not w > 0.0:
         return 0.0
     lam = -math.log(pr[L.P_AFF_SM]) / pr[L.P_DT]
     sandwich = slope_sandwich(st, pr, st[L.S_G_COV], st[L.S_G_COV + 1], st[L.S_G_COV + 2])
-    # M and the covariance are both sums of weight W: (M/W)⁻¹ (S/W) (M/W)⁻¹ = W·M⁻¹ S M⁻¹.
-    return float(lam * RES_WINDOW_S * w * sandwich)
+    # The score's long-run variance is Ω = 2·window·S/W (S: the batch means' covariance, a sum of weight
+    # W = 1 - e^{-λT} over the accepted time T), and the rows' weights (1-a)·a^k have Σw² = λ·dt·W(2 - W)/2:
+    # the weighted score sum has the variance λ·window·(2 - W)·S, between M_s⁻¹ on both sides. (λ·window·W
+    # before: right once T ≫ 1/λ, too small by (2 - W)/W before that.)
+    return float(lam * RES_WINDOW_S * (2.0 - w) * sandwich)
+
+
+@kernel_jit
+def series_slope_variance(st: np.ndarray, pr: np.ndarray, lrv: float, p0: float, m_info: float) -> float:
+    """Variance of the in-series mass estimator's slope p2: its rows' exponentially weighted least squares
+    with the prior's pseudo-row ``p0`` (prior_weight), the value the PEA converges to (posterior_slope).
+
+    With weights w_i = (1-a)·a^k (sum W = 1 - e^{-λT} over the accepted time T) the rows' score Σw·φ·r has
+    the variance Σw²·φ²·LRV/dt = λ·LRV·m_info·(1 - W/2) (Σw² = λ·dt·W(2 - W)/2), and the prior's row
+    p0·(p_prior - p) has p0²·σ_p² = p0·λ·LRV; both over (p0 + m_info)². 1/(p0/λLRV + m_info/λLRV), the
+    information sum used before, counts every row as if it had weight 1 - a: right while T ≪ 1/λ, twice
+    the variance once T ≫ 1/λ (tests/test_core_uncertainty.py checks both against a Monte Carlo). The
+    slope's sandwich (HAC) variance replaces the rows' where it is larger (leverage, correlated errors)."""
+    denom = p0 + m_info
+    if not denom > 0.0:
+        return 0.0
+    w = st[L.S_SM_W]
+    lam = -math.log(pr[L.P_AFF_SM]) / pr[L.P_DT]
+    rows = lam * lrv * (1.0 - 0.5 * w) / m_info if m_info > 0.0 else 0.0
+    data = max(rows, slope_variance_hac(st, pr))
+    return float((p0 * lam * lrv + m_info * m_info * data) / (denom * denom))
 
 
 @kernel_jit

@@ -195,6 +195,7 @@ class ReferenceEstimator:
         self.km = self.vehicle.mass_kg
         self.kp = self.out.initial_mass_std_kg**2
         self.prior_p2 = p2
+        self.prior_var = self.kp
         self.kmu = 0.0
         self.kvar = self.out.mass_measurement_noise_kg2
         self.kstarted = False
@@ -232,6 +233,7 @@ class ReferenceEstimator:
         sd = math.sqrt(std * std + self.out.restored_std_widen_kg**2)
         self.km, self.kp = m, sd * sd
         self.prior_p2 = p2
+        self.prior_var = sd * sd
         self.kstarted = False
         self.kf_p = [[self.kf_p[0][0], 0.0], [0.0, (p2 * sd / m) ** 2]]
         self.restored = True
@@ -478,7 +480,7 @@ class ReferenceEstimator:
         """The prior (initial/restored mass, spread kp) as a pseudo-row on the slope, in M's units."""
         lam = -math.log(self.am) / self.h
         lrv = max(self.unc.correlation_s() * self.unc.residual_variance(self.sm_var), self.k * 1e-6)
-        sp2 = self.prior_p2 * math.sqrt(self.kp) / (self.fref / self.prior_p2)
+        sp2 = self.prior_p2 * math.sqrt(self.prior_var) / (self.fref / self.prior_p2)
         return lam * lrv / (sp2 * sp2) if sp2 > 0.0 else 0.0
 
     def posterior_slope(self) -> float:
@@ -639,8 +641,11 @@ class ReferenceEstimator:
                 self.N[i] *= self.aff
             self.add_row([-1.0, uf, 0.0], kappa)
             if fused:
-                self.add_row([0.0, w * uf, w * bo], w * af)
-                self.add_row([-w, 0.0, -w * bo], w * (kappa - af))
+                # III-A's online offset: the in-series intercept (last tick's) on the accelerometer rows
+                offset_on = e.coupled_offset_from_intercept and e.series_mass_intercept and not bo
+                a_c = af - self.ths[1] if offset_on else af
+                self.add_row([0.0, w * uf, w * bo], w * a_c)
+                self.add_row([-w, 0.0, -w * bo], w * (kappa - a_c))
         M = self.M
         cond = cond_of(*eig3(M)) if bo else cond_of(*eig2(M[0][0], M[0][1], M[1][1]))
         reasons = self.supervise(x, v, f_pt, cond)
@@ -669,10 +674,16 @@ class ReferenceEstimator:
         th = self.th
         converged = abs(self.ls_distance_p2()) <= self.sup.max_pea_lag_fraction * th[1]
         ok = reasons == 0 and regress
-        needs_wash = (self.method == "pea" and not self.series) or not fused
+        iii_a = self.method == "pea" and not self.series
+        offset_on = e.coupled_offset_from_intercept and e.series_mass_intercept and not self.bias_on
+        online_offset = iii_a and fused and offset_on  # the in-series estimators then run as in III-B
+        series_ok = ok
+        needs_wash = iii_a or not fused
         if ok and needs_wash and not (washed and converged):
             ok = False
             reasons |= int(Reason.HOLD_OFF)
+        if not online_offset:
+            series_ok = ok
         acc_hat = -th[0] + u_raw * th[1]
         if e.observer_gain > 0.0:
             el = math.exp(-e.observer_gain * h)
@@ -684,7 +695,7 @@ class ReferenceEstimator:
             m_fix = fref / self.rls_th
         elif self.method == "kf":
             m_fix = fref / self.kf_x[1]
-        elif self.method == "pea" and not self.series:
+        elif iii_a and not online_offset:
             m_fix = self.km
         else:
             m_fix = fref / self.thm
@@ -702,7 +713,7 @@ class ReferenceEstimator:
             self.thg = _clamp(self.scalar_update(self.thg, self.mg, self.ng), self.p1_lo, self.p1_hi)
             if not fused:
                 self.thg = th[0]
-            if ok:
+            if series_ok:
                 am = self.am
                 self.unc.accept(uf, kappa, fused, self.thm)
                 self.unc.accept_drift(uf, self.t)
@@ -775,7 +786,7 @@ class ReferenceEstimator:
             if adapting:
                 self.adapted = True
             lam = -math.log(self.am) / h
-            sp0 = p2s * math.sqrt(self.kp) / mass
+            sp0 = p2s * math.sqrt(self.prior_var) / mass
             m_info = self.mm
             if e.series_mass_intercept and self.ms[1][1] > 0.0:
                 m_info = max(self.ms[0][0] - self.ms[0][1] ** 2 / self.ms[1][1], 0.0)

@@ -49,6 +49,7 @@ def init_state(st: np.ndarray, pr: np.ndarray) -> None:
     st[L.S_KM] = pr[L.P_MASS_NOM]
     st[L.S_KP] = pr[L.P_INIT_STD] ** 2
     st[L.S_PRIOR_P2] = p2
+    st[L.S_PRIOR_VAR] = st[L.S_KP]
     st[L.S_KVAR] = pr[L.P_R_MASS]
     st[L.S_KG] = 0.0
     st[L.S_KGP] = 100.0
@@ -107,6 +108,7 @@ def restore(st: np.ndarray, pr: np.ndarray, mass: float, std: float) -> None:
     st[L.S_KM] = m
     st[L.S_KP] = sd * sd
     st[L.S_PRIOR_P2] = p2
+    st[L.S_PRIOR_VAR] = sd * sd
     st[L.S_KSTARTED] = 0.0
     st[L.S_KF_P + 1] = 0.0
     st[L.S_KF_P + 2] = 0.0
@@ -149,7 +151,9 @@ def step(st: np.ndarray, pr: np.ndarray, x: np.ndarray, out: np.ndarray, work: n
         return
     u, meq, ax_ok, acc = forces(st, pr, x, v, f_pt, f_br)
     kappa, uf, u_raw, af, fused, warm, regress = filters(st, pr, v, u, meq, ax_ok, acc)
-    cond = regressor(st, pr, kappa, uf, af, fused, regress)
+    # III-A's online offset (settings.coupled_offset_from_intercept): the in-series intercept, last tick's.
+    af_coupled = af - st[L.S_THS + 1] if pr[L.P_PEA_ICEPT] > 0.5 else af
+    cond = regressor(st, pr, kappa, uf, af_coupled, fused, regress)
     reasons, washed = supervision(st, pr, x, v, f_pt, cond, uf, fused, warm, regress)
     grad_rows = gradient_rows(st, pr, meq)
     reasons, ok = estimators(st, pr, route, v, u_raw, kappa, uf, af, grad_rows, fused, regress, reasons,

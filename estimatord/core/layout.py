@@ -110,6 +110,7 @@ P_K_MASS_DECORR: Final = _np()  # decorrelation rate of the mass source (1/s) fo
 P_SGAMMA: Final = _np()
 P_SFW: Final = _np()  # series force-row weight (fused)
 P_SM_ICEPT: Final = _np()  # series mass estimator with an intercept
+P_PEA_ICEPT: Final = _np()  # III-A: the coupled accelerometer rows take the series intercept as their offset
 P_SGAM3: Final = _np(3)  # its Γ: [series_gamma, series_gamma, 0]
 P_CONV_FRAC: Final = _np()  # III-A: PEA converged on its regressor when |Δp2| <= this · p2
 P_MAX_CONTAM: Final = _np()  # III-A: largest share of rejected data in M_N when the output filter adapts
@@ -220,7 +221,8 @@ S_SENS: Final = _ns(12)
 S_DRIFT_Q: Final = _ns(2)
 S_DRIFT_S: Final = _ns(3)
 S_DRIFT_T: Final = _ns()
-S_PRIOR_P2: Final = _ns()  # the in-series mass's prior (nominal or restored) as p2; its spread is in S_KP
+S_PRIOR_P2: Final = _ns()  # the in-series mass's prior (nominal or restored) as p2
+S_PRIOR_VAR: Final = _ns()  # its variance (kg²): S_KP at the start or a restore (III-A's filter moves S_KP)
 S_KG_PREV: Final = _ns()  # the published gradient's previous value and its rate of change (%/s, low-passed)
 S_KG_RATE: Final = _ns()
 S_MS: Final = _ns(9)  # mass estimator with intercept: regressor, vector, parameters [p2, c, -]

@@ -111,6 +111,9 @@ def _pack_series_and_baselines(pr: np.ndarray, est: EstimatorSettings) -> None:
     pr[L.P_SGAMMA] = est.series_gamma
     pr[L.P_SFW] = est.series_force_row_weight
     pr[L.P_SM_ICEPT] = 1.0 if est.series_mass_intercept else 0.0
+    # (Not with β: the coupled PEA then learns the offset itself, and the series rows take its β̂.)
+    offset = est.coupled_offset_from_intercept and est.series_mass_intercept and pr[L.P_BIAS_ON] < 0.5
+    pr[L.P_PEA_ICEPT] = 1.0 if offset else 0.0
     pr[L.P_SGAM3 + 0] = est.series_mass_gamma
     pr[L.P_SGAM3 + 1] = est.series_mass_gamma
     pr[L.P_ALAM_RLS] = math.exp(-est.rls_forgetting_per_s * h)

@@ -57,6 +57,17 @@ In-series estimators (III-B, Fig. 3): two single-parameter PEAs with scalar regr
    mass as bias/ū, 15 % for 0.05 m/s² at a mean 0.3 m/s² of force; a rolling-resistance error likewise.
    The mass then comes from the slope, i.e. from the variation of the force within its memory.
 
+III-A's online offset (a deviation from the paper, ``estimator.coupled_offset_from_intercept``, on by
+default). A crank torque offset Δ or an accelerometer bias b is a constant c = Δ·p2 + b in row 1 (and -b in
+row 2, while the force row's Δ·p2 goes into p1). Without β the coupled PEA puts it into p2, and β cannot
+learn it: over the 1 s memory u is nearly constant, and the three rows are then dependent (row 2 = force
+row - row 1). The in-series mass estimator learns exactly this constant, as its intercept over its long
+memory of accepted data; III-A subtracts it (last tick's) from its accelerometer rows, and the in-series
+estimators then run as in III-B (their own fixed mass, no wait for III-A's washout). Tuning seeds, realistic
+errors, b = 0, median mass error without -> with: all-tarmac 10.05 -> 1.71 %, Lommel 8.42 -> 1.56 %,
+motorway 10.13 -> 1.28 %, urban 10.67 -> 2.10 %; clean rows 0.01-0.02 -> 0.07-0.43 % (the intercept's own
+convergence). III-A's published spread, its output filter's, does not carry that intercept's uncertainty.
+
 Supervision and the coupled regressor (paper notes' pitfall). The coupled M_N is never frozen: it adapts
 continuously while the vehicle moves (the gradient keeps changing), and in III-A only the output filter
 pauses. A rejected event (braking with a mis-reported force) then lives on in M_N after the criterion

@@ -214,22 +214,31 @@ def estimators(
     ok = reasons == 0 and regress
     # The III-A output filter samples the coupled PEA, and without the accelerometer every other mass
     # estimator takes its gradient from it: both wait until the rejected data have washed out of its
-    # regressor and the PEA has converged on what remains.
+    # regressor and the PEA has converged on what remains. III-A with its online offset (kernel.step) runs
+    # the in-series estimators as III-B does, on their own mass and without that wait: their intercept is
+    # the offset, and their gradient does not come from the coupled PEA when the accelerometer is fused.
+    online_offset = route.structure == III_A and fused and pr[L.P_PEA_ICEPT] > 0.5
+    series_ok = ok
     needs_wash = route.structure == III_A or not fused
     if ok and needs_wash and not (washed and converged):
         ok = False
         reasons |= L.BIT_HOLD_OFF
+    if not online_offset:
+        series_ok = ok
     _observer(st, pr, v, u_raw)
     # The mass used by the gradient path for its fixed-mass force row (III-B).
     fref = pr[L.P_FREF]
-    m_fix = st[L.S_KM] if route.structure == III_A else fref / st[route.fixed_p2]
+    if route.structure != III_A:
+        m_fix = fref / st[route.fixed_p2]
+    else:
+        m_fix = fref / st[L.S_THM] if online_offset else st[L.S_KM]
     p2_fix = fref / m_fix
     if regress:
         beta_s = beta if fused else 0.0
         clean_force = (reasons & CORRUPTING) == 0
         kappa_g, uf_g, af_g = grad_rows
         _series_gradient(st, pr, kappa_g, uf_g, af_g, beta_s, fused, clean_force, p2_fix)
-        if ok:
+        if series_ok:
             _series_mass(st, pr, kappa, uf, af, beta_s, fused, work)
         # Baselines (appendix B, C; Vahidi): only the one that is the method (nothing else reads their
         # states; the in-series estimators above feed every method's gradient path and systematic spread).

@@ -51,8 +51,8 @@ def _series_mass_spread(
     mass = pr[L.P_FREF] / p2_src
     if adapting:
         st[L.S_ADAPTED] = 1.0
-    # (The prior is the initial or restored spread, kept in S_KP, which III-B does not otherwise use.)
-    sp0 = p2_src * math.sqrt(st[L.S_KP]) / mass
+    # The prior: the initial or restored spread (S_PRIOR_VAR; III-A's output filter moves S_KP).
+    sp0 = p2_src * math.sqrt(st[L.S_PRIOR_VAR]) / mass
     m_info = st[L.S_MM]
     if pr[L.P_SM_ICEPT] > 0.5 and st[L.S_MS + 4] > 0.0:
         # information on the slope with the intercept unknown: M00 - M01²/M11 (Schur complement)

@@ -125,7 +125,7 @@ def prior_weight(st: np.ndarray, pr: np.ndarray, lrv: float) -> float:
     (the same exchange rate the spread uses, tick_output._series_mass_spread). ``lrv``: long_run_variance,
     which the callers need too."""
     lam = -math.log(pr[L.P_AFF_SM]) / pr[L.P_DT]
-    sp2 = st[L.S_PRIOR_P2] * math.sqrt(st[L.S_KP]) / (pr[L.P_FREF] / st[L.S_PRIOR_P2])
+    sp2 = st[L.S_PRIOR_P2] * math.sqrt(st[L.S_PRIOR_VAR]) / (pr[L.P_FREF] / st[L.S_PRIOR_P2])
     return float(lam * lrv / (sp2 * sp2)) if sp2 > 0.0 else 0.0
 
 

@@ -138,7 +138,8 @@ vehicle:
 
 estimator:
   # III-B (in-series): on the benchmark's tuning seeds (101-103) it beats the III-A output filter (pea) on
-  # realistic data, e.g. all-tarmac median mass error 2.6 % vs 11.4 % (see commit message for the table).
+  # realistic data, all-tarmac median mass error 1.27 % vs 1.71 % (III-A with its online offset, the
+  # in-series intercept: estimator.coupled_offset_from_intercept; 10.05 % without it).
   method: pea-series
   rate_hz: 100.0
 

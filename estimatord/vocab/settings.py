@@ -74,6 +74,12 @@ class EstimatorSettings:
     # the gradient path: 0.05 m/s² is 15 % of mass at 0.3 m/s² of mean force; a rolling-resistance error), so
     # the mass comes from the slope. Needs varying drive force within its memory (it always does).
     series_mass_intercept: bool = True
+    # III-A's online offset: the coupled PEA's accelerometer rows (eq. 17-19) take the in-series mass
+    # estimator's intercept as a known offset (learned over its long memory of the data the supervisor
+    # accepts). A crank torque offset or an accelerometer bias is a constant in those rows, which the coupled
+    # regressor's 1 s memory cannot tell from the slope (its rows are dependent at a steady force), so
+    # without it III-A's mass carries offset/ū. Not with estimate_accel_bias (β is then III-A's offset).
+    coupled_offset_from_intercept: bool = True
     # Γ of the mass estimator with intercept. Its regressor is an average over 50 s of accepted data, so it is
     # already smooth; the slope/intercept pair is correlated (mean force ≠ 0), so a small Γ would creep along
     # the weak direction. The semi-implicit step is stable for any Γ; large Γ tracks the regressor's solution.

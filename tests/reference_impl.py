@@ -483,6 +483,29 @@ class ReferenceEstimator:
         sp2 = self.prior_p2 * math.sqrt(self.prior_var) / (self.fref / self.prior_p2)
         return lam * lrv / (sp2 * sp2) if sp2 > 0.0 else 0.0
 
+    def series_spread(self, p2s: float) -> tuple[float, float, float]:
+        """III-B's mass, statistical spread and the data's share (tick_output._series_mass_spread)."""
+        e, h, fref = self.est, self.h, self.fref
+        mass = fref / p2s
+        lam = -math.log(self.am) / h
+        sp0 = p2s * math.sqrt(self.prior_var) / mass
+        m_info = self.mm
+        if e.series_mass_intercept and self.ms[1][1] > 0.0:
+            m_info = max(self.ms[0][0] - self.ms[0][1] ** 2 / self.ms[1][1], 0.0)
+        lrv = max(self.unc.correlation_s() * self.unc.residual_variance(self.sm_var), self.k * 1e-6)
+        p0 = self.prior_weight()
+        # weighted least squares of the rows with the prior's pseudo-row (Σw² = λ·dt·W(2 - W)/2)
+        rows = lam * lrv * (1.0 - 0.5 * self.unc.w) / m_info if m_info > 0.0 else 0.0
+        data = max(rows, self.unc.slope_variance_hac(self.ms, self.mm, e.series_mass_intercept))
+        denom = p0 + m_info
+        var_p2 = (p0 * lam * lrv + m_info * m_info * data) / denom**2 if denom > 0.0 else 0.0
+        if not var_p2 > 0.0:
+            var_p2 = sp0 * sp0
+        lag_std = mass * abs(self.thm - self.posterior_slope()) / p2s if self.unc.w > 0.0 else 0.0
+        share = m_info / denom if denom > 0.0 else 0.0
+        mstd = math.hypot(mass * math.sqrt(var_p2) / p2s, lag_std)
+        return mass, mstd, share
+
     def posterior_slope(self) -> float:
         p0 = self.prior_weight()
         if self.est.series_mass_intercept:
@@ -782,26 +805,9 @@ class ReferenceEstimator:
         is_pea = self.method in ("pea", "pea-series")
         adapting = ok if (is_pea or sup_base) else regress
         if is_pea and self.series:
-            mass = fref / p2s
             if adapting:
                 self.adapted = True
-            lam = -math.log(self.am) / h
-            sp0 = p2s * math.sqrt(self.prior_var) / mass
-            m_info = self.mm
-            if e.series_mass_intercept and self.ms[1][1] > 0.0:
-                m_info = max(self.ms[0][0] - self.ms[0][1] ** 2 / self.ms[1][1], 0.0)
-            lrv = max(self.unc.correlation_s() * self.unc.residual_variance(self.sm_var), self.k * 1e-6)
-            p0 = self.prior_weight()
-            # weighted least squares of the rows with the prior's pseudo-row (Σw² = λ·dt·W(2 - W)/2)
-            rows = lam * lrv * (1.0 - 0.5 * self.unc.w) / m_info if m_info > 0.0 else 0.0
-            data = max(rows, self.unc.slope_variance_hac(self.ms, self.mm, e.series_mass_intercept))
-            denom = p0 + m_info
-            var_p2 = (p0 * lam * lrv + m_info * m_info * data) / denom**2 if denom > 0.0 else 0.0
-            if not var_p2 > 0.0:
-                var_p2 = sp0 * sp0
-            lag_std = mass * abs(self.thm - self.posterior_slope()) / p2s if self.unc.w > 0.0 else 0.0
-            share = m_info / denom if denom > 0.0 else 0.0
-            mstd = math.hypot(mass * math.sqrt(var_p2) / p2s, lag_std)
+            mass, mstd, share = self.series_spread(p2s)
         elif is_pea:
             share = 1.0
             z = fref / p2s
@@ -820,6 +826,10 @@ class ReferenceEstimator:
                 self.kp = (1.0 - kk) * p
                 self.adapted = True
             mass, mstd = self.km, math.sqrt(self.kp)
+            offset_on = e.coupled_offset_from_intercept and e.series_mass_intercept and not self.bias_on
+            if offset_on and self.fusion and self.unc.w > 0.0:  # the borrowed intercept's error
+                series_mass, series_std, _share = self.series_spread(self.thm)
+                mstd = math.hypot(mstd, mass * series_std / series_mass)
         else:
             share = 1.0
             mass = fref / p2s

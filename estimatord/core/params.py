@@ -113,6 +113,7 @@ def _pack_series_and_baselines(pr: np.ndarray, est: EstimatorSettings) -> None:
     pr[L.P_SM_ICEPT] = 1.0 if est.series_mass_intercept else 0.0
     # (Not with β: the coupled PEA then learns the offset itself, and the series rows take its β̂.)
     offset = est.coupled_offset_from_intercept and est.series_mass_intercept and pr[L.P_BIAS_ON] < 0.5
+    offset = offset and pr[L.P_FUSION] > 0.5  # the accelerometer rows it acts on
     pr[L.P_PEA_ICEPT] = 1.0 if offset else 0.0
     pr[L.P_SGAM3 + 0] = est.series_mass_gamma
     pr[L.P_SGAM3 + 1] = est.series_mass_gamma

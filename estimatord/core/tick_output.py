@@ -103,6 +103,11 @@ def _mass_and_spread(
     elif route.structure == III_A:
         mass_filter(st, pr, pr[L.P_FREF] / p2_src, adapting)
         mass, mstd = st[L.S_KM], math.sqrt(st[L.S_KP])
+        if pr[L.P_PEA_ICEPT] > 0.5 and st[L.S_SM_W] > 0.0:
+            # Its online offset is the in-series intercept, whose error reaches III-A's slope as it reaches
+            # the in-series slope: that estimator's statistical spread, relative, beside the filter's own.
+            series_mass, series_std, _share = _series_mass_spread(st, pr, st[L.S_THM], False)
+            mstd = math.hypot(mstd, mass * series_std / series_mass)
     else:
         mass, mstd = _baseline_mass_spread(st, pr, route.spread, p2_src, adapting)
     sys_std = share * mass_systematic_rel(st, pr) * mass

@@ -700,13 +700,12 @@ class ReferenceEstimator:
         iii_a = self.method == "pea" and not self.series
         offset_on = e.coupled_offset_from_intercept and e.series_mass_intercept and not self.bias_on
         online_offset = iii_a and fused and offset_on  # the in-series estimators then run as in III-B
-        series_ok = ok
+        accepted = ok
         needs_wash = iii_a or not fused
         if ok and needs_wash and not (washed and converged):
             ok = False
             reasons |= int(Reason.HOLD_OFF)
-        if not online_offset:
-            series_ok = ok
+        series_ok = accepted if online_offset else ok
         acc_hat = -th[0] + u_raw * th[1]
         if e.observer_gain > 0.0:
             el = math.exp(-e.observer_gain * h)

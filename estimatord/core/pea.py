@@ -66,7 +66,8 @@ memory of accepted data; III-A subtracts it (last tick's) from its accelerometer
 estimators then run as in III-B (their own fixed mass, no wait for III-A's washout). Tuning seeds, realistic
 errors, b = 0, median mass error without -> with: all-tarmac 10.05 -> 1.71 %, Lommel 8.42 -> 1.56 %,
 motorway 10.13 -> 1.28 %, urban 10.67 -> 2.10 %; clean rows 0.01-0.02 -> 0.07-0.43 % (the intercept's own
-convergence). III-A's published spread, its output filter's, does not carry that intercept's uncertainty.
+convergence). III-A's published spread carries the in-series statistical spread beside its output filter's
+(tick_output._mass_and_spread): the borrowed intercept's error reaches III-A's slope as it reaches that one.
 
 Supervision and the coupled regressor (paper notes' pitfall). The coupled M_N is never frozen: it adapts
 continuously while the vehicle moves (the gradient keeps changing), and in III-A only the output filter

@@ -218,13 +218,12 @@ def estimators(
     # the in-series estimators as III-B does, on their own mass and without that wait: their intercept is
     # the offset, and their gradient does not come from the coupled PEA when the accelerometer is fused.
     online_offset = route.structure == III_A and fused and pr[L.P_PEA_ICEPT] > 0.5
-    series_ok = ok
+    accepted = ok
     needs_wash = route.structure == III_A or not fused
     if ok and needs_wash and not (washed and converged):
         ok = False
         reasons |= L.BIT_HOLD_OFF
-    if not online_offset:
-        series_ok = ok
+    series_ok = accepted if online_offset else ok
     _observer(st, pr, v, u_raw)
     # The mass used by the gradient path for its fixed-mass force row (III-B).
     fref = pr[L.P_FREF]

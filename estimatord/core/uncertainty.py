@@ -184,7 +184,7 @@ def series_slope_variance(st: np.ndarray, pr: np.ndarray, lrv: float, p0: float,
     the variance Σw²·φ²·LRV/dt = λ·LRV·m_info·(1 - W/2) (Σw² = λ·dt·W(2 - W)/2), and the prior's row
     p0·(p_prior - p) has p0²·σ_p² = p0·λ·LRV; both over (p0 + m_info)². 1/(p0/λLRV + m_info/λLRV), the
     information sum used before, counts every row as if it had weight 1 - a: right while T ≪ 1/λ, twice
-    the variance once T ≫ 1/λ (tests/test_core_uncertainty.py checks both against a Monte Carlo). The
+    the variance once T ≫ 1/λ (tests/test_core_slope_variance.py checks both against a Monte Carlo). The
     slope's sandwich (HAC) variance replaces the rows' where it is larger (leverage, correlated errors)."""
     denom = p0 + m_info
     if not denom > 0.0:

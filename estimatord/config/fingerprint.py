@@ -24,18 +24,20 @@ _LATER_KEYS: Final[dict[str, object]] = {"sign": None, "low": None, "fine": None
 _LATER_VEHICLE_KEYS: Final[dict[str, object]] = {"cornering_stiffness_n_per_rad": 0.0}
 
 
+def _without_later_defaults(fields: Mapping[str, object], later: Mapping[str, object]) -> dict[str, object]:
+    """The fields, less the later keys that are at their default (see _LATER_KEYS)."""
+    return {k: v for k, v in fields.items() if k not in later or v != later[k]}
+
+
 def _described(m: InputMapping) -> dict[str, object]:
-    return {k: v for k, v in dataclasses.asdict(m).items() if k not in _LATER_KEYS or v != _LATER_KEYS[k]}
+    return _without_later_defaults(dataclasses.asdict(m), _LATER_KEYS)
 
 
 def fingerprint(vehicle: VehicleParams, inputs: Mapping[str, InputMapping], dbc_paths: Sequence[Path]) -> str:
     h = hashlib.sha256()
     # The input accuracies are trust, not vehicle: a calibration that changes them keeps the learned mass.
-    described = {
-        k: v
-        for k, v in dataclasses.asdict(vehicle).items()
-        if k not in ACCURACY_FIELDS and (k not in _LATER_VEHICLE_KEYS or v != _LATER_VEHICLE_KEYS[k])
-    }
+    fields = {k: v for k, v in dataclasses.asdict(vehicle).items() if k not in ACCURACY_FIELDS}
+    described = _without_later_defaults(fields, _LATER_VEHICLE_KEYS)
     h.update(json.dumps(described, sort_keys=True, default=list).encode())
     mapping = {k: _described(v) for k, v in sorted(inputs.items())}
     h.update(json.dumps(mapping, sort_keys=True, default=str).encode())

@@ -151,9 +151,7 @@ def step(st: np.ndarray, pr: np.ndarray, x: np.ndarray, out: np.ndarray, work: n
         return
     u, meq, ax_ok, acc = forces(st, pr, x, v, f_pt, f_br)
     kappa, uf, u_raw, af, fused, warm, regress = filters(st, pr, v, u, meq, ax_ok, acc)
-    # III-A's online offset (settings.coupled_offset_from_intercept): the in-series intercept, last tick's.
-    af_coupled = af - st[L.S_THS + 1] if pr[L.P_PEA_ICEPT] > 0.5 else af
-    cond = regressor(st, pr, kappa, uf, af_coupled, fused, regress)
+    cond = regressor(st, pr, kappa, uf, af, fused, regress)
     reasons, washed = supervision(st, pr, x, v, f_pt, cond, uf, fused, warm, regress)
     grad_rows = gradient_rows(st, pr, meq)
     reasons, ok = estimators(st, pr, route, v, u_raw, kappa, uf, af, grad_rows, fused, regress, reasons,

@@ -197,6 +197,10 @@ def regressor(
             nn[i] *= aff
         regressor_add(mm, nn, -1.0, uf, 0.0, kappa, 1.0 - aff)
         if fused:
+            # III-A's online offset (settings.coupled_offset_from_intercept): the in-series intercept, last
+            # tick's, is a known constant of the accelerometer rows (pea.py).
+            if pr[L.P_PEA_ICEPT] > 0.5:
+                af -= st[L.S_THS + 1]
             regressor_add(mm, nn, 0.0, w * uf, w * bias_on, w * af, 1.0 - aff)
             regressor_add(mm, nn, -w, 0.0, -w * bias_on, w * (kappa - af), 1.0 - aff)
     cond = condition_number(mm, bias_on > 0.5)

@@ -847,6 +847,7 @@ class ReferenceEstimator:
             else:
                 mstd = mass * math.sqrt(max(self.kf_p[1][1], 0.0)) / p2s
         gp = grade_pct(p1s, self.cmu)
+        lead = 0.0
         if regress:
             p = self.kgp + o.gradient_process_noise_pct2_per_s * h
             kk = p / (p + o.gradient_measurement_noise_pct2)
@@ -855,12 +856,19 @@ class ReferenceEstimator:
             self.kg_rate += min(1.0, h / (self.k_grad + 1.0 / e.series_gradient_forgetting_per_s)) * (
                 (self.kg - self.kg_prev) / h - self.kg_rate)
             self.kg_prev = self.kg
+            # Lag compensation of the in-series gradient path, beyond a dead band, not while braking.
+            series_grad = not (self.method == "pea" and not self.series) and self.method != "rls-multi"
+            excess = abs(self.kg_rate) - e.gradient_lead_deadband_pct_per_s
+            braking = reasons & int(Reason.BRAKING)
+            if e.gradient_lag_compensation and series_grad and excess > 0.0 and not braking:
+                lag = self.k_grad + 1.0 / e.series_gradient_forgetting_per_s
+                lead = math.copysign(lag * excess, self.kg_rate)
         sys_rel = self.unc.mass_sys_rel(self.ms, self.mm, self.thm, e.series_mass_intercept)
         drift_rel = self.unc.drift_rel(self.ms, self.mm, self.thm, e.series_mass_intercept, self.fusion)
         sys_std = share * math.hypot(sys_rel, drift_rel) * mass
         mstd = math.sqrt(mstd * mstd + sys_std * sys_std)
         mass = _clamp(mass, veh.mass_min_kg, veh.mass_max_kg)
-        grad = _clamp(self.kg, -veh.max_gradient_pct, veh.max_gradient_pct)
+        grad = _clamp(self.kg + lead, -veh.max_gradient_pct, veh.max_gradient_pct)
         kap_now = (self.v_prev - self.vfg) / self.k_grad
         g_sys = self.unc.gradient_sys(self.fusion, mass, mstd / mass, self.ufg, kap_now, fref)
         g_lag = (self.k_grad + 1.0 / e.series_gradient_forgetting_per_s) * abs(self.kg_rate)

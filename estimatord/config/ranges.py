@@ -71,6 +71,7 @@ ESTIMATOR_RANGES: Final[Mapping[str, Range]] = {
     "finite_time_epsilon": Range(1e-9, 10.0),  # e/(‖e‖+ε)
     "warmup_s": _nonneg(600.0),
     "series_gradient_forgetting_per_s": Range(1e-4, 100.0),
+    "gradient_lead_deadband_pct_per_s": _nonneg(1e4),
     "series_mass_forgetting_per_s": Range(1e-4, 10.0),  # λ = -log(exp(-rate·h))/h divides the spread
     "series_gamma": _pos(1e5),
     "series_force_row_weight": _nonneg(100.0),

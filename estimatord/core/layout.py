@@ -151,6 +151,7 @@ P_PITCH_GAIN: Final = _np()  # the body's pitch per m/s² (rad per m/s²): squat
 P_DRIFT_SD: Final = _np()  # the accelerometer bias's wander (m/s², 1σ) and its correlation time (s)
 P_DRIFT_TAU: Final = _np()
 P_GRAD_LAG: Final = _np()  # the gradient path's lag (s): input filter k plus the gradient estimator's memory
+P_GRAD_LEAD_DB: Final = _np()  # lag compensation's dead band (%/s); inf: off
 # availability of each input (1.0 mapped / 0.0 not)
 P_AVAIL: Final = _np(N_INPUTS)
 N_PARAMS: Final = _p

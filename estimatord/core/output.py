@@ -86,6 +86,19 @@ def gradient_lag_pct(st: np.ndarray, pr: np.ndarray) -> float:
 
 
 @kernel_jit
+def gradient_lead_pct(st: np.ndarray, pr: np.ndarray, braking: bool) -> float:
+    """Lag compensation (% grade) of the in-series gradient path (settings.gradient_lag_compensation): the
+    estimate trails the road by the path's lag L, so while it moves faster than the dead band the output
+    leads it by L × the rate beyond the band, as a ramp's transition needs (issue 12). 0 while braking: the
+    gradient estimator's switch to its kinematic row moves the estimate then, not the road."""
+    rate = st[L.S_KG_RATE]
+    excess = abs(rate) - pr[L.P_GRAD_LEAD_DB]
+    if braking or not excess > 0.0:
+        return 0.0
+    return math.copysign(pr[L.P_GRAD_LAG] * excess, rate)
+
+
+@kernel_jit
 def mass_status(st: np.ndarray, pr: np.ndarray, mass: float, std: float) -> int:
     """Status of the mass (types.EstimateStatus), one rule (README "Statuses"): FAULT while a fault is shown;
     INIT before any data or restore; VALID while the 2σ band lies within ``mass_valid_tolerance_pct`` of the

@@ -105,6 +105,7 @@ def _pack_series_and_baselines(pr: np.ndarray, est: EstimatorSettings) -> None:
     pr[L.P_AFF_SG] = math.exp(-est.series_gradient_forgetting_per_s * h)
     # the gradient path's eq. 12 filter and its estimator's memory: how far the gradient trails the road
     pr[L.P_GRAD_LAG] = est.gradient_filter_time_constant_s + 1.0 / est.series_gradient_forgetting_per_s
+    pr[L.P_GRAD_LEAD_DB] = est.gradient_lead_deadband_pct_per_s if est.gradient_lag_compensation else math.inf
     pr[L.P_AFF_SM] = math.exp(-est.series_mass_forgetting_per_s * h)
     # Only III-A (pea) runs the output filter: its source, the coupled PEA, decorrelates over 1/k_FF.
     pr[L.P_K_MASS_DECORR] = est.forgetting_per_s

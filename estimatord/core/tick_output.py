@@ -21,6 +21,7 @@ from .output import (
     ST_VALID,
     gradient_filter,
     gradient_lag_pct,
+    gradient_lead_pct,
     mass_filter,
     mass_status,
     remember_trusted,
@@ -36,6 +37,7 @@ from .uncertainty import (
 )
 
 BIT_ILL_CONDITIONED = 1 << L.C_ILL_CONDITIONED
+BIT_BRAKING = 1 << L.C_BRAKING
 
 
 @kernel_jit
@@ -146,12 +148,13 @@ def _gradient_status(
 @kernel_jit
 def _publish(
     st: np.ndarray, pr: np.ndarray, route: MethodRoute, out: np.ndarray, mass: float, mstd: float,
-    warm: bool, reasons: int, cond: float,
+    warm: bool, reasons: int, cond: float, lead: float,
 ) -> None:
-    """Bounds, spreads, statuses and the output row (also kept in the state: an invalid tick repeats it)."""
+    """Bounds, spreads, statuses and the output row (also kept in the state: an invalid tick repeats it);
+    ``lead``: the gradient's lag compensation (output.gradient_lead_pct)."""
     mass = min(max(mass, pr[L.P_MASS_MIN]), pr[L.P_MASS_MAX])
     gmax = pr[L.P_MAX_GRAD_PCT]
-    grad = min(max(st[L.S_KG], -gmax), gmax)
+    grad = min(max(st[L.S_KG] + lead, -gmax), gmax)
     g_sys = gradient_systematic_pct(st, pr, mass, mstd / mass)
     g_lag = gradient_lag_pct(st, pr)
     gstd = math.sqrt(st[L.S_KGP] + g_sys * g_sys + g_lag * g_lag)
@@ -183,10 +186,13 @@ def output(
     adapting = ok if (route.structure != BASELINE or pr[L.P_SUP_BASE] > 0.5) else regress
     mass, mstd = _mass_and_spread(st, pr, route, p2_src, adapting)
     gpct = grade_pct_from_p1(p1_src, cmu)
+    lead = 0.0
     if regress:
         gradient_filter(st, pr, gpct)
+        if route.p1_source == L.S_THG:  # the in-series gradient estimator, whose lag P_GRAD_LAG is
+            lead = gradient_lead_pct(st, pr, (reasons & BIT_BRAKING) != 0)
     # Numerical health: any non-finite state -> the caller resets with FAULT.
     if not (_state_finite(st) and math.isfinite(mass) and math.isfinite(mstd)):
         return False
-    _publish(st, pr, route, out, mass, mstd, warm, reasons, cond)
+    _publish(st, pr, route, out, mass, mstd, warm, reasons, cond, lead)
     return True

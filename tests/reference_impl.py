@@ -201,7 +201,7 @@ class ReferenceEstimator:
         self.kstarted = False
         self.kg = 0.0
         self.kgp = 100.0
-        self.kg_prev = self.kg_rate = 0.0
+        self.kg_prev = self.kg_rate = self.kg_lead_rate = 0.0
         self.adapted = self.restored = False
         self.unc = ReferenceUncertainty(self.vehicle, self.est.accel_weight, self.est.series_force_row_weight,
                                         self.k, self.h, self.am)
@@ -853,16 +853,17 @@ class ReferenceEstimator:
             kk = p / (p + o.gradient_measurement_noise_pct2)
             self.kg += kk * (gp - self.kg)
             self.kgp = (1.0 - kk) * p
-            self.kg_rate += min(1.0, h / (self.k_grad + 1.0 / e.series_gradient_forgetting_per_s)) * (
-                (self.kg - self.kg_prev) / h - self.kg_rate)
+            lag = self.k_grad + 1.0 / e.series_gradient_forgetting_per_s
+            rate = (self.kg - self.kg_prev) / h
+            self.kg_rate += min(1.0, h / lag) * (rate - self.kg_rate)
+            self.kg_lead_rate += min(1.0, 0.5 * h / lag) * (rate - self.kg_lead_rate)
             self.kg_prev = self.kg
             # Lag compensation of the in-series gradient path, beyond a dead band, not while braking.
             series_grad = not (self.method == "pea" and not self.series) and self.method != "rls-multi"
-            excess = abs(self.kg_rate) - e.gradient_lead_deadband_pct_per_s
+            excess = abs(self.kg_lead_rate) - e.gradient_lead_deadband_pct_per_s
             braking = reasons & int(Reason.BRAKING)
             if e.gradient_lag_compensation and series_grad and excess > 0.0 and not braking:
-                lag = self.k_grad + 1.0 / e.series_gradient_forgetting_per_s
-                lead = math.copysign(lag * excess, self.kg_rate)
+                lead = math.copysign(lag * excess, self.kg_lead_rate)
         sys_rel = self.unc.mass_sys_rel(self.ms, self.mm, self.thm, e.series_mass_intercept)
         drift_rel = self.unc.drift_rel(self.ms, self.mm, self.thm, e.series_mass_intercept, self.fusion)
         sys_std = share * math.hypot(sys_rel, drift_rel) * mass

@@ -226,6 +226,7 @@ S_PRIOR_P2: Final = _ns()  # the in-series mass's prior (nominal or restored) as
 S_PRIOR_VAR: Final = _ns()  # its variance (kg²): S_KP at the start or a restore (III-A's filter moves S_KP)
 S_KG_PREV: Final = _ns()  # the published gradient's previous value and its rate of change (%/s, low-passed)
 S_KG_RATE: Final = _ns()
+S_KG_LEAD_RATE: Final = _ns()  # the rate the lag compensation uses: low-passed over twice the lag
 S_MS: Final = _ns(9)  # mass estimator with intercept: regressor, vector, parameters [p2, c, -]
 S_NS: Final = _ns(3)
 S_THS: Final = _ns(3)

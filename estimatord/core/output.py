@@ -72,8 +72,12 @@ def gradient_filter(st: np.ndarray, pr: np.ndarray, z_pct: float) -> None:
     # How fast the estimate moves (low-passed over the path's own lag, so that a rough surface's jitter is
     # not taken for a ramp): the road moved faster by as much as the lag lets it trail (gradient_lag_pct).
     h = pr[L.P_DT]
-    a = min(1.0, h / pr[L.P_GRAD_LAG])
-    st[L.S_KG_RATE] += a * ((st[L.S_KG] - st[L.S_KG_PREV]) / h - st[L.S_KG_RATE])
+    rate = (st[L.S_KG] - st[L.S_KG_PREV]) / h
+    st[L.S_KG_RATE] += min(1.0, h / pr[L.P_GRAD_LAG]) * (rate - st[L.S_KG_RATE])
+    # The lag compensation's rate, over twice the lag: a washboard's jitter and a humpback bridge's crest,
+    # which reverse within the lag, would otherwise make it lead the wrong way (tuning seeds, gradient RMS
+    # with the rate over the lag -> over twice the lag: washboard 0.87 -> 0.81 % grade, Lommel 0.70 -> 0.73).
+    st[L.S_KG_LEAD_RATE] += min(1.0, 0.5 * h / pr[L.P_GRAD_LAG]) * (rate - st[L.S_KG_LEAD_RATE])
     st[L.S_KG_PREV] = st[L.S_KG]
 
 
@@ -88,10 +92,11 @@ def gradient_lag_pct(st: np.ndarray, pr: np.ndarray) -> float:
 @kernel_jit
 def gradient_lead_pct(st: np.ndarray, pr: np.ndarray, braking: bool) -> float:
     """Lag compensation (% grade) of the in-series gradient path (settings.gradient_lag_compensation): the
-    estimate trails the road by the path's lag L, so while it moves faster than the dead band the output
-    leads it by L × the rate beyond the band, as a ramp's transition needs (issue 12). 0 while braking: the
+    estimate trails the road by the path's lag L, so while it moves faster than the dead band (its rate
+    low-passed over 2L) the output leads it by L × the rate beyond the band, as a ramp's transition needs
+    (issue 12). 0 while braking: the
     gradient estimator's switch to its kinematic row moves the estimate then, not the road."""
-    rate = st[L.S_KG_RATE]
+    rate = st[L.S_KG_LEAD_RATE]
     excess = abs(rate) - pr[L.P_GRAD_LEAD_DB]
     if braking or not excess > 0.0:
         return 0.0

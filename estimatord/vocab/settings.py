@@ -60,11 +60,11 @@ class EstimatorSettings:
     series_gradient_forgetting_per_s: float = 16.0
     # Lag compensation of the published in-series gradient (issue 12, steep ramps): the path trails the road
     # by its lag L = k_g + 1/λ (above), so while the published estimate moves faster than this dead band
-    # (%/s; its rate low-passed over L, output.gradient_filter) the output leads it by L × the rate beyond
+    # (%/s; its rate low-passed over 2L, output.gradient_filter) the output leads it by L × the rate beyond
     # the band. Not while the supervisor sees braking: the gradient estimator then drops its force row, and
     # that switch moves the estimate with no change of road. The band keeps a rough road's jitter out.
-    # Tuning seeds 101-103, realistic errors, b = 0: Lommel gradient RMS 0.88 -> 0.70 % grade, all-tarmac
-    # 0.60 -> 0.54, washboard 0.83 -> 0.87, the other roads within 1.5 %, the mass unchanged (README).
+    # Tuning seeds 101-103, realistic errors, b = 0: Lommel gradient RMS 0.88 -> 0.73 % grade, washboard
+    # 0.83 -> 0.81, all-tarmac 0.60 -> 0.55, the other roads within 0.5 %, the mass unchanged (README).
     gradient_lag_compensation: bool = True
     gradient_lead_deadband_pct_per_s: float = 4.0
     # Mass estimator: 400 s of *accepted* data. The mass does not change while driving, and a load change

@@ -67,6 +67,30 @@ def test_bar_checks_pass_and_fail_on_the_figures() -> None:
     assert checks["PEA beats RLS and KF by ≥ 2x on mass error, lommel"] is False
 
 
+def test_default_accuracy_bars_pass_and_fail_on_the_figures() -> None:
+    def row(est: str, sc: str, med: float, p95: float, g: float, b: float = 0.0) -> dict:
+        confidence = (None,) * (len(ROW_KEYS) - 10)
+        return dict(zip(ROW_KEYS, (est, sc, "evaluation", b, med, p95, 10.0, g, 5.0, 0.5, *confidence),
+                        strict=True))
+
+    rows = [row("pea-series", "lommel", 0.8, 2.0, 0.64), row("pea-series", "lommel/clean", 0.1, 0.2, 0.44),
+            row("rls", "lommel", 2.6, 6.0, 0.64), row("kf", "lommel", 2.8, 7.0, 0.64),
+            row("pea-series", "all-tarmac", 1.1, 5.9, 0.5),
+            row("pea-series", "all-tarmac", 5.0, 8.0, 0.5, 5.0),
+            row("rls", "all-tarmac", 3.6, 9.0, 0.5), row("kf", "all-tarmac", 2.0, 9.0, 0.5)]
+    checks = {c["claim"]: c["pass"] for c in check_bars(rows)}
+    assert checks["pea-series on lommel: mass median ≤ 2 %, gradient RMS ≤ 0.8 % grade"] is True
+    assert checks["pea-series on lommel/clean: mass median ≤ 2 %, gradient RMS ≤ 0.8 % grade"] is True
+    assert checks["pea-series ≥ 2x better than RLS and KF in median mass error, lommel"] is True
+    # kf at 2.0 % is not 2x worse than 1.1 %
+    assert checks["pea-series ≥ 2x better than RLS and KF in median mass error, all-tarmac"] is False
+    assert checks["pea-series uncalibrated all-tarmac, b = 0: median ≤ 2 %, p95 ≤ 5 %"] is False  # p95 5.9
+    assert checks["pea-series all-tarmac with b = 5 %: median grows ≤ b"] is True  # +3.9
+    rows[0]["gradient_rms_pct"] = 0.82
+    checks = {c["claim"]: c["pass"] for c in check_bars(rows)}
+    assert checks["pea-series on lommel: mass median ≤ 2 %, gradient RMS ≤ 0.8 % grade"] is False
+
+
 def test_quick_bench_writes_rows_with_the_issue_keys(tmp_path: Path) -> None:
     out = tmp_path / "quick.json"
     assert main(["bench", "accuracy", "--quick", "--json", str(out), "--workers", "2"]) == 0

@@ -5,7 +5,10 @@ time and the worst error while VALID within the 5 % tolerance; VALID for at leas
 its first 5 minutes on tarmac at b = 0; the gradient within 2σ for ≥ 90 % of its VALID time and VALID for
 ≥ 80 % of the drive. Without VALID time a coverage claim has nothing to check and passes as "never VALID"
 (a pure torque scale error cannot be told from mass: the band may stay wider than the tolerance); the VALID
-share claims are what stop a spread inflated until nothing is VALID from passing.
+share claims are what stop a spread inflated until nothing is VALID from passing. Then the default's
+accuracy bars of issue "Beyond the paper's limit": on Lommel (clean and realistic) mass median ≤ 2 % and
+gradient RMS ≤ 0.8 % grade; at least 2× better than RLS and KF in median mass error on every tarmac
+scenario; uncalibrated all-tarmac median ≤ 2 % and p95 ≤ 5 % at b = 0, its median growing by at most b.
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ def check_bars(rows: list[dict[str, Any]], seed_set: str = "evaluation") -> list
 
     _accuracy_claims(rows, seed_set, add)
     _confidence_claims(rows, seed_set, add)
+    _default_accuracy_claims(rows, seed_set, add)
     return checks
 
 
@@ -113,3 +117,35 @@ def _confidence_claims(rows: list[dict[str, Any]], seed_set: str, add: Add) -> N
             "never VALID" if g_cover is None else f"{g_cover} % of VALID time")
         add(f"{DEFAULT} gradient VALID ≥ 80 % of the drive after 5 min, {where}",
             None if g_share is None else bool(g_share >= 0.8), f"{g_share}")
+
+
+def _default_accuracy_claims(rows: list[dict[str, Any]], seed_set: str, add: Add) -> None:
+    for sc in ("lommel", "lommel/clean"):
+        r = _get(rows, DEFAULT, sc, seed_set, 0.0)
+        if r is not None and r["mass_err_median_pct"] is not None and r["gradient_rms_pct"] is not None:
+            med, g = r["mass_err_median_pct"], r["gradient_rms_pct"]
+            add(f"{DEFAULT} on {sc}: mass median ≤ 2 %, gradient RMS ≤ 0.8 % grade",
+                bool(med <= 2.0 and g <= 0.8), f"median {med} %, gradient RMS {g} % grade")
+    tarmac = sorted({r["scenario"] for r in rows if r["seed_set"] == seed_set and r["estimator"] == DEFAULT
+                     and "/clean" not in r["scenario"] and r["scenario"] not in SURFACE_SCENARIOS})
+    for sc in tarmac:
+        mine = _get(rows, DEFAULT, sc, seed_set, 0.0)
+        others = [_get(rows, e, sc, seed_set, 0.0) for e in ("rls", "kf")]
+        meds = [o["mass_err_median_pct"] for o in others if o is not None]
+        if mine is None or mine["mass_err_median_pct"] is None or len(meds) < 2 or None in meds:
+            continue
+        med = mine["mass_err_median_pct"]
+        add(f"{DEFAULT} ≥ 2x better than RLS and KF in median mass error, {sc}", bool(min(meds) >= 2.0 * med),
+            f"{DEFAULT} {med} %, best of RLS/KF {min(meds)} % ({min(meds) / max(med, 1e-9):.2f}x)")
+    r0 = _get(rows, DEFAULT, "all-tarmac", seed_set, 0.0)
+    if r0 is None or r0["mass_err_median_pct"] is None:
+        return
+    med, p95 = r0["mass_err_median_pct"], r0["mass_err_p95_pct"]
+    add(f"{DEFAULT} uncalibrated all-tarmac, b = 0: median ≤ 2 %, p95 ≤ 5 %", bool(med <= 2.0 and p95 <= 5.0),
+        f"median {med} %, p95 {p95} %")
+    for b in sorted({r["torque_scale_error_pct"] for r in rows if r["seed_set"] == seed_set} - {0.0}):
+        rb = _get(rows, DEFAULT, "all-tarmac", seed_set, b)
+        if rb is not None and rb["mass_err_median_pct"] is not None:
+            grow = rb["mass_err_median_pct"] - med
+            add(f"{DEFAULT} all-tarmac with b = {b:g} %: median grows ≤ b", bool(grow <= abs(b)),
+                f"median {med} -> {rb['mass_err_median_pct']} % (+{grow:.2f})")

@@ -94,8 +94,8 @@ def gradient_lead_pct(st: np.ndarray, pr: np.ndarray, braking: bool) -> float:
     """Lag compensation (% grade) of the in-series gradient path (settings.gradient_lag_compensation): the
     estimate trails the road by the path's lag L, so while it moves faster than the dead band (its rate
     low-passed over 2L) the output leads it by L × the rate beyond the band, as a ramp's transition needs
-    (issue 12). 0 while braking: the
-    gradient estimator's switch to its kinematic row moves the estimate then, not the road."""
+    (issue 12). 0 while braking: the gradient estimator's switch to its kinematic row moves the estimate
+    then, not the road."""
     rate = st[L.S_KG_LEAD_RATE]
     excess = abs(rate) - pr[L.P_GRAD_LEAD_DB]
     if braking or not excess > 0.0:

@@ -31,6 +31,13 @@ def _get(rows: list[dict[str, Any]], est: str, sc: str, ss: str, b: float) -> di
     return None
 
 
+def _best_baseline(rows: list[dict[str, Any]], sc: str, ss: str) -> float | None:
+    """The better of RLS's and KF's median mass error on ``sc`` at b = 0; None unless both have one."""
+    found = [_get(rows, e, sc, ss, 0.0) for e in ("rls", "kf")]
+    meds = [r["mass_err_median_pct"] for r in found if r is not None and r["mass_err_median_pct"] is not None]
+    return min(meds) if len(meds) == len(found) else None
+
+
 def check_bars(rows: list[dict[str, Any]], seed_set: str = "evaluation") -> list[dict[str, Any]]:
     """The issues' bars, checked on the given seed set: one entry per claim, with the figures and pass/fail:
     the paper's accuracy claims for the PEA, then the confidence claims for the default estimator."""
@@ -78,11 +85,10 @@ def _accuracy_claims(rows: list[dict[str, Any]], seed_set: str, add: Add) -> Non
             if rb["ballast_diff_err_kg"] is not None:
                 add(f"PEA with b = {b:g} % on {sc}: ballast difference within ±40 kg",
                     bool(abs(rb["ballast_diff_err_kg"]) <= 40.0), f"error {rb['ballast_diff_err_kg']} kg")
-        others = [_get(rows, e, sc, seed_set, 0.0) for e in ("rls", "kf")]
-        if all(o is not None and o["mass_err_median_pct"] is not None for o in others) and med is not None:
-            worst = min(o["mass_err_median_pct"] for o in others if o is not None)
-            add(f"PEA beats RLS and KF by ≥ 2x on mass error, {sc}", bool(worst >= 2.0 * med),
-                f"PEA {med} %, best of RLS/KF {worst} %")
+        best = _best_baseline(rows, sc, seed_set)
+        if best is not None and med is not None:
+            add(f"PEA beats RLS and KF by ≥ 2x on mass error, {sc}", bool(best >= 2.0 * med),
+                f"PEA {med} %, best of RLS/KF {best} %")
     for sc in sorted({r["scenario"] for r in mine if "/clean" in r["scenario"]}):
         p = _get(rows, "pea", sc, seed_set, 0.0)
         others = [_get(rows, e, sc, seed_set, 0.0) for e in ("rls", "kf")]
@@ -129,14 +135,12 @@ def _default_accuracy_claims(rows: list[dict[str, Any]], seed_set: str, add: Add
     tarmac = sorted({r["scenario"] for r in rows if r["seed_set"] == seed_set and r["estimator"] == DEFAULT
                      and "/clean" not in r["scenario"] and r["scenario"] not in SURFACE_SCENARIOS})
     for sc in tarmac:
-        mine = _get(rows, DEFAULT, sc, seed_set, 0.0)
-        others = [_get(rows, e, sc, seed_set, 0.0) for e in ("rls", "kf")]
-        meds = [o["mass_err_median_pct"] for o in others if o is not None]
-        if mine is None or mine["mass_err_median_pct"] is None or len(meds) < 2 or None in meds:
+        mine, best = _get(rows, DEFAULT, sc, seed_set, 0.0), _best_baseline(rows, sc, seed_set)
+        if mine is None or mine["mass_err_median_pct"] is None or best is None:
             continue
         med = mine["mass_err_median_pct"]
-        add(f"{DEFAULT} ≥ 2x better than RLS and KF in median mass error, {sc}", bool(min(meds) >= 2.0 * med),
-            f"{DEFAULT} {med} %, best of RLS/KF {min(meds)} % ({min(meds) / max(med, 1e-9):.2f}x)")
+        add(f"{DEFAULT} ≥ 2x better than RLS and KF in median mass error, {sc}", bool(best >= 2.0 * med),
+            f"{DEFAULT} {med} %, best of RLS/KF {best} % ({best / max(med, 1e-9):.2f}x)")
     r0 = _get(rows, DEFAULT, "all-tarmac", seed_set, 0.0)
     if r0 is None or r0["mass_err_median_pct"] is None:
         return

@@ -858,8 +858,9 @@ class ReferenceEstimator:
             self.kg_rate += min(1.0, h / lag) * (rate - self.kg_rate)
             self.kg_lead_rate += min(1.0, 0.5 * h / lag) * (rate - self.kg_lead_rate)
             self.kg_prev = self.kg
-            # Lag compensation of the in-series gradient path, beyond a dead band, not while braking.
-            series_grad = not (self.method == "pea" and not self.series) and self.method != "rls-multi"
+            # Lag compensation of the in-series gradient path (III-A's and rls-multi's gradients have other
+            # lags), beyond a dead band, not while braking.
+            series_grad = self.method not in ("pea", "rls-multi")
             excess = abs(self.kg_lead_rate) - e.gradient_lead_deadband_pct_per_s
             braking = reasons & int(Reason.BRAKING)
             if e.gradient_lag_compensation and series_grad and excess > 0.0 and not braking:

@@ -157,6 +157,9 @@ class ReferenceEstimator:
         self.aff = math.exp(-e.forgetting_per_s * self.h)
         self.fusion = e.use_fusion and self.available[INPUT_INDEX["ax_mps2"]]
         self.bias_on = 1.0 if (e.estimate_accel_bias and self.fusion) else 0.0
+        # III-A's online offset (params: P_PEA_ICEPT): the in-series intercept on the accelerometer rows
+        self.offset_on = bool(e.coupled_offset_from_intercept and e.series_mass_intercept and self.fusion
+                              and not self.bias_on)
         self.gam = [e.gamma_s, e.gamma_b, e.gamma_bias if self.bias_on else 0.0]
         self.om = [e.omega_s, e.omega_b, e.omega_bias]
         self.ag = math.exp(-e.series_gradient_forgetting_per_s * self.h)
@@ -665,8 +668,7 @@ class ReferenceEstimator:
             self.add_row([-1.0, uf, 0.0], kappa)
             if fused:
                 # III-A's online offset: the in-series intercept (last tick's) on the accelerometer rows
-                offset_on = e.coupled_offset_from_intercept and e.series_mass_intercept and not bo
-                a_c = af - self.ths[1] if offset_on else af
+                a_c = af - self.ths[1] if self.offset_on else af
                 self.add_row([0.0, w * uf, w * bo], w * a_c)
                 self.add_row([-w, 0.0, -w * bo], w * (kappa - a_c))
         M = self.M
@@ -698,8 +700,7 @@ class ReferenceEstimator:
         converged = abs(self.ls_distance_p2()) <= self.sup.max_pea_lag_fraction * th[1]
         ok = reasons == 0 and regress
         iii_a = self.method == "pea" and not self.series
-        offset_on = e.coupled_offset_from_intercept and e.series_mass_intercept and not self.bias_on
-        online_offset = iii_a and fused and offset_on  # the in-series estimators then run as in III-B
+        online_offset = iii_a and fused and self.offset_on  # the in-series estimators then run as in III-B
         accepted = ok
         needs_wash = iii_a or not fused
         if ok and needs_wash and not (washed and converged):
@@ -825,8 +826,7 @@ class ReferenceEstimator:
                 self.kp = (1.0 - kk) * p
                 self.adapted = True
             mass, mstd = self.km, math.sqrt(self.kp)
-            offset_on = e.coupled_offset_from_intercept and e.series_mass_intercept and not self.bias_on
-            if offset_on and self.fusion and self.unc.w > 0.0:  # the borrowed intercept's error
+            if self.offset_on and self.unc.w > 0.0:  # the borrowed intercept's error
                 series_mass, series_std, _share = self.series_spread(self.thm)
                 mstd = math.hypot(mstd, mass * series_std / series_mass)
         else:

@@ -214,9 +214,10 @@ def estimators(
     ok = reasons == 0 and regress
     # The III-A output filter samples the coupled PEA, and without the accelerometer every other mass
     # estimator takes its gradient from it: both wait until the rejected data have washed out of its
-    # regressor and the PEA has converged on what remains. III-A with its online offset (kernel.step) runs
-    # the in-series estimators as III-B does, on their own mass and without that wait: their intercept is
-    # the offset, and their gradient does not come from the coupled PEA when the accelerometer is fused.
+    # regressor and the PEA has converged on what remains. III-A with its online offset
+    # (tick_signals.regressor) runs the in-series estimators as III-B does, on their own mass and without
+    # that wait: their intercept is the offset, and their gradient does not come from the coupled PEA when
+    # the accelerometer is fused.
     online_offset = route.structure == III_A and fused and pr[L.P_PEA_ICEPT] > 0.5
     accepted = ok
     needs_wash = route.structure == III_A or not fused

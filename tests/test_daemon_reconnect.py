@@ -172,3 +172,36 @@ def test_decoder_exception_does_not_stop_receiving(tmp_path: Path) -> None:
     mb = run_virtual(main())
     assert seen == [0, 1, 2] and mb.counters.extra["decode_exceptions"] == 3
     assert mb.state is LinkState.CLOSED
+
+
+def test_watch_without_a_link_to_poll_sets_no_timer() -> None:
+    """A bus with no sysfs link (virtual, udp_multicast) is watched for reported faults only: the watch
+    keeps no timer, so it never wakes the process between ticks (issue 15: its 0.2 s poll, through
+    ``wait_for``, was three passes of the event loop five times a second); a reported fault still ends the
+    watch at once."""
+    channel = f"t-{uuid.uuid4().hex[:8]}"
+
+    async def main() -> tuple[int, float, ManagedBus]:
+        loop = asyncio.get_running_loop()
+        mb = ManagedBus(
+            lambda: can.Bus(interface="virtual", channel=channel),
+            channel=channel, interface="virtual", on_message=lambda m, t: None, log=get_logger(), poll_s=0.02,
+        )
+        task = asyncio.create_task(mb.run())
+        await asyncio.wait_for(mb.up_event.wait(), 5)
+        await asyncio.sleep(0)  # the watch starts waiting
+        timers = len(getattr(loop, "_scheduled", ()))  # asyncio's timer heap (as clock.py reads it)
+        t0 = loop.time()
+        mb.fault("reported by the owner")
+        assert await _until(lambda: mb.counters.link_faults == 1, mb)
+        faulted_after = loop.time() - t0
+        mb.close()
+        task.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await task
+        return timers, faulted_after, mb
+
+    timers, faulted_after, mb = run_virtual(main())
+    assert timers == 0
+    assert faulted_after <= 0.011  # the next tick's poll: no watch interval in between
+    assert mb.counters.last_fault == "reported by the owner"

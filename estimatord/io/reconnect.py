@@ -223,15 +223,24 @@ class ManagedBus:
             self.bus = None
 
     async def _watch(self) -> str:
-        while True:
-            with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._fault_event.wait(), self.poll_s)
-            if self._fault is not None:
-                return self._fault
-            if self._sysfs is not None:
-                problem = self._sysfs.problem(self._ifindex)
-                if problem is not None:
-                    return problem
+        """Until the link fails: a reported fault, or (socketcan) the interface's sysfs state every
+        ``poll_s``. One waiter task for the whole watch: ``wait_for`` made a task per poll, and with it
+        three passes of the event loop, each a wake of an otherwise sleeping process (issue 15)."""
+        fault = asyncio.ensure_future(self._fault_event.wait())
+        try:
+            while True:
+                if self._sysfs is None:
+                    await fault  # nothing to poll: only a reported fault ends the watch
+                else:
+                    await asyncio.wait((fault,), timeout=self.poll_s)
+                if self._fault is not None:
+                    return self._fault
+                if self._sysfs is not None:
+                    problem = self._sysfs.problem(self._ifindex)
+                    if problem is not None:
+                        return problem
+        finally:
+            fault.cancel()
 
     def _mark_fault(self, reason: str) -> None:
         if self._fault is None:

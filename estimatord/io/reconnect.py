@@ -35,6 +35,7 @@ from typing import Any
 
 import can
 
+from estimatord.io import datagram_filter
 from estimatord.io.datagram_rx import DatagramReader, datagram_socket
 from estimatord.io.frame_hold import HeldFrames, realtime_offset
 from estimatord.io.link import (
@@ -211,6 +212,7 @@ class ManagedBus:
         udp = datagram_socket(bus)
         if udp is not None and bus.protocol != can.CanProtocol.CAN_FD:
             self._datagrams = DatagramReader(udp, bus.filters, fd=False)
+            datagram_filter.filter_in_kernel(udp, bus.filters, self._log, self.channel)
         return None
 
     def _close(self) -> None:

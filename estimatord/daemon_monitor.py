@@ -122,7 +122,9 @@ class DaemonMonitor:
             "cpu_us_p99": rounded(cpu.p99_s * 1e6, 1),
             "cpu_us_max": rounded(cpu.max_s * 1e6, 1),
             "rx_frames": c.rx_frames,
-            "rx_kernel_drops": c.rx_kernel_drops,
+            # None where nobody counts them (socketcan's bulk reader does; udp_multicast's count would
+            # include what its kernel filter drops, io/datagram_filter.py): not a 0 that means nothing.
+            "rx_kernel_drops": c.rx_kernel_drops if d.bus.counts_kernel_drops else None,
             "rx_unstamped": c.extra.get("rx_unstamped", 0),  # held at their read time: no receive time
             "tx_frames": c.tx_frames,
             "tx_dropped": c.tx_dropped,

@@ -59,6 +59,7 @@ def test_an_absent_message_is_named_once_with_its_inputs_and_sets_the_health_bit
     assert stopped["message_faults"]["ESP_Dynamics"]["timeout"] == 1
     assert all("timeout" not in c for n, c in stopped["message_faults"].items() if n != "ESP_Dynamics")
     assert stopped["messages_missing"] == []
+    assert stopped["rx_kernel_drops"] is None  # python-can's virtual bus has no kernel drop count to give
 
 
 def test_a_message_whose_every_frame_is_dropped_is_missing_and_says_why(cfg: Config, tmp_path: Path) -> None:

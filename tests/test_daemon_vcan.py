@@ -410,6 +410,7 @@ def test_random_traffic_bad_checksums_and_bus_load_do_not_disturb(
     # The kernel filters kept the random traffic and the burst out of the process: it received at most the
     # drive's own frames (the noise alone was several times that many).
     assert 0 < stopped["rx_frames"] <= drive.n_frames, info
+    assert isinstance(stopped["rx_kernel_drops"], int), info  # socketcan's bulk reader counts them
     # The output frames kept coming through the burst: every captured frame's alive counter follows the
     # previous one (decode_outputs checks it) up to the daemon's last frame at SIGTERM.
     assert not math.isnan(m_noisy)

@@ -108,6 +108,8 @@ class ManagedBus:
         self._ifindex: int | None = None
         self._raw: socket.socket | None = None  # the classic socketcan socket (send and receive)
         self._raw_reader: RawReader | None = None
+        #: Whether ``counters.rx_kernel_drops`` is the kernel's count (socketcan's bulk reader) or unknown.
+        self.counts_kernel_drops = False
         self._fd = -1  # the open bus's file descriptor, -1 if it has none
         self._stopped = False
         self.up_event = asyncio.Event()
@@ -195,20 +197,20 @@ class ManagedBus:
         self.bus = bus
         self._fault = None
         self._fault_event.clear()
-        fd = -1
+        self._fd = -1
         with contextlib.suppress(NotImplementedError, AttributeError, OSError):
-            fd = bus.fileno()
-        self._fd = fd
+            self._fd = bus.fileno()
         raw = getattr(bus, "socket", None)
         if (
             self.interface == "socketcan"
             and isinstance(raw, socket.socket)
-            and raw.fileno() == fd
+            and raw.fileno() == self._fd
             and bus.protocol != can.CanProtocol.CAN_FD
         ):
             raw.setblocking(False)
             self._raw_reader = RawReader(raw)
             self._raw = raw
+        self.counts_kernel_drops = self._raw_reader is not None
         udp = datagram_socket(bus)
         if udp is not None and bus.protocol != can.CanProtocol.CAN_FD:
             self._datagrams = DatagramReader(udp, bus.filters, fd=False)

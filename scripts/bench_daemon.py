@@ -3,6 +3,7 @@
 start-to-READY with a cold and a warm numba cache, resident memory after long driving.
 
     .venv/bin/python scripts/bench_daemon.py native [--tree /work/main] [--drive-s 300] [--load-s 120]
+        [--isolated-net]
     .venv/bin/python scripts/bench_daemon.py virtual [--drive-s 300] [--hour-speed 10] [--skip-hour]
     scripts/with-vcan .venv/bin/python scripts/bench_daemon.py vcan [--drive-s 120] [--speed 1]
 
@@ -23,6 +24,7 @@ import argparse
 import asyncio
 import json
 import os
+import shlex
 import shutil
 import signal
 import socket
@@ -404,6 +406,21 @@ def bench_vcan(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
+_NETNS_ENV = "ESTIMATORD_BENCH_NETNS"
+
+
+def _in_isolated_net(argv: list[str]) -> int:
+    """This bench again, in a network namespace of its own (``unshare -n``) with only ``lo``, multicast on it
+    and the multicast range routed through it. On the default route python-can's udp_multicast sends every
+    frame out of the machine's network card too (TTL 1, onto the LAN): on this VM a virtio-net transmit,
+    ~100 µs of the sender's CPU per frame, which says nothing about the daemon. In the namespace the frames
+    stay on the host, as on a CAN bus."""
+    setup = "ip link set lo up && ip link set lo multicast on && ip route add 224.0.0.0/4 dev lo"
+    cmd = " ".join(shlex.quote(a) for a in [sys.executable, *argv])
+    env = dict(os.environ, **{_NETNS_ENV: "1"})
+    return subprocess.call(["unshare", "--net", "sh", "-c", f"{setup} && exec {cmd}"], env=env)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("mode", choices=("native", "virtual", "vcan"))
@@ -421,7 +438,13 @@ def main() -> int:
     ap.add_argument("--skip-hour", action="store_true")
     ap.add_argument("--only-hour", action="store_true")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument(
+        "--isolated-net", action="store_true",
+        help="native: run in a network namespace of its own whose multicast stays on lo (root, iproute2)",
+    )
     args = ap.parse_args()
+    if args.mode == "native" and args.isolated_net and os.environ.get(_NETNS_ENV) is None:
+        return _in_isolated_net(sys.argv)
     if args.mode == "native":
         from bench_native import bench_native, print_table
 

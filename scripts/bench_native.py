@@ -306,7 +306,11 @@ def bench_native(args: Any) -> dict[str, Any]:
             print(f"[ready] {t}", file=sys.stderr, flush=True)
             results[str(t)]["ready"] = ready_phase(t, tmp)
     shutil.rmtree(tmp, ignore_errors=True)
-    return {"mode": "native, udp_multicast between processes", "trees": [str(t) for t in trees], **results}
+    net = "an isolated network namespace, multicast on lo" if os.environ.get("ESTIMATORD_BENCH_NETNS") else (
+        "the default route"
+    )
+    mode = f"native, udp_multicast between processes, on {net}"
+    return {"mode": mode, "trees": [str(t) for t in trees], **results}
 
 
 def print_table(out: dict[str, Any]) -> None:

@@ -189,7 +189,7 @@ def output(
     lead = 0.0
     if regress:
         gradient_filter(st, pr, gpct)
-        if route.p1_source == L.S_THG:  # the in-series gradient estimator, whose lag P_GRAD_LAG is
+        if route.p1_source == L.S_THG:  # the in-series gradient estimator: P_GRAD_LAG is its lag
             lead = gradient_lead_pct(st, pr, (reasons & BIT_BRAKING) != 0)
     # Numerical health: any non-finite state -> the caller resets with FAULT.
     if not (_state_finite(st) and math.isfinite(mass) and math.isfinite(mstd)):
